@@ -27,10 +27,16 @@ import sys
 import tempfile
 import time
 
-import numpy as np
-import scipy
-import scipy.sparse as sp
-from scipy.optimize import least_squares
+# One core, as meshtwin's own targets are stated: OpenBLAS's threaded level-1 kernels (LSMR's
+# dot products and norms) were measured 200x slower than one thread on this project's loaded
+# 2-core machine. Set before numpy loads; an explicit setting in the environment wins.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
+import numpy as np  # noqa: E402
+import scipy  # noqa: E402
+import scipy.sparse as sp  # noqa: E402
+from scipy.optimize import least_squares  # noqa: E402
 
 PROBLEM_FORMAT = "meshtwin/problem@1"
 RESULT_FORMAT = "meshtwin/peer-result@1"
@@ -482,6 +488,7 @@ def solve(problem: Problem, budgets, method="trf", ftol=1e-8, xtol=1e-8, gtol=1e
         "scipy": scipy.__version__,
         "numpy": np.__version__,
         "python": platform.python_version(),
+        "blas_threads": os.environ.get("OPENBLAS_NUM_THREADS"),
         "method": method,
         "tr_solver": "lsmr",
         "jac": "2-point",
@@ -510,6 +517,9 @@ def write_atomic(path: str, doc: dict) -> None:
     folder = os.path.dirname(os.path.abspath(path))
     fd, tmp = tempfile.mkstemp(prefix=".peer-", suffix=".tmp", dir=folder)
     try:
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # as an ordinary file would be, not mkstemp's 0600
         with os.fdopen(fd, "w", encoding="utf-8") as f:
             f.write(text)
             f.write("\n")
