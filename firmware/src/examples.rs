@@ -78,6 +78,7 @@ pub fn documented() -> Vec<(&'static str, Packet)> {
                         kind: ModuleKind::Sensing,
                         firmware: [0, 1],
                         bands: 0x0F,
+                        uptime_ms: 93_750,
                     }),
                 }),
             ),
@@ -95,6 +96,7 @@ pub fn documented() -> Vec<(&'static str, Packet)> {
                         kind: ModuleKind::Sensing,
                         firmware: [0, 1],
                         bands: 0x0F,
+                        uptime_ms: 93_750,
                     }),
                 }),
             )

@@ -103,6 +103,7 @@ pub struct Module {
     last_sweep: Option<u16>,
     actions: Deque<Action, 16>,
     stats: Stats,
+    started_us: u64,
 }
 
 impl Module {
@@ -139,6 +140,7 @@ impl Module {
                 dropped: 0,
                 last_error: None,
             },
+            started_us: 0,
         }
     }
 
@@ -168,6 +170,7 @@ impl Module {
         self.last_sweep = None;
         self.actions.clear();
         self.stats = Stats::default();
+        self.started_us = now_us;
         self.apply_settings();
     }
 
@@ -502,6 +505,7 @@ impl Module {
                 kind: self.config.kind,
                 firmware: FIRMWARE_VERSION,
                 bands: self.config.bands & 0x0F,
+                uptime_ms: (now_us.saturating_sub(self.started_us) / 1000) as u32,
             }),
             Query::Neighbours => RecordData::Neighbours(self.neighbours()),
             Query::Lengths => RecordData::Lengths(self.sensor.lengths(

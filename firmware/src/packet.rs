@@ -128,7 +128,7 @@ impl Query {
     /// Encoded size of one record of this kind (module ID included).
     pub const fn record_len(self) -> usize {
         8 + match self {
-            Self::Identity => 4,
+            Self::Identity => 8,
             Self::Neighbours => 36,
             Self::Lengths => 15,
             Self::Raw => 32,
@@ -211,6 +211,9 @@ pub struct Identity {
     pub firmware: [u8; 2],
     /// Bit mask of fitted band sensors (bit i = band i).
     pub bands: u8,
+    /// Milliseconds since the module (re)started, wrapping after 49.7 days: a computer that
+    /// sees it go back knows the module restarted and forgot its state.
+    pub uptime_ms: u32,
 }
 
 /// Module on the far side of one port.
@@ -759,7 +762,8 @@ impl Record {
                 w.u8(i.kind as u8)?;
                 w.u8(i.firmware[0])?;
                 w.u8(i.firmware[1])?;
-                w.u8(i.bands)
+                w.u8(i.bands)?;
+                w.u32(i.uptime_ms)
             }
             RecordData::Neighbours(t) => {
                 for p in &t.ports {
@@ -815,10 +819,12 @@ impl Record {
                 if bands > 0x0F {
                     return Err(r.invalid("band mask", 1, bands));
                 }
+                let uptime_ms = r.u32("uptime")?;
                 RecordData::Identity(Identity {
                     kind,
                     firmware,
                     bands,
+                    uptime_ms,
                 })
             }
             Query::Neighbours => {

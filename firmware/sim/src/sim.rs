@@ -13,7 +13,7 @@ use meshtwin_firmware::{Action, Module, ModuleConfig};
 use rand::rngs::SmallRng;
 use rand::{RngExt, SeedableRng};
 
-use crate::topology::{Topology, TopologyError};
+use crate::topology::{PortLink, Topology, TopologyError};
 
 /// Band extensions (metres, bands 0..=3) of module `index` with ID `id` at time `t_s` seconds;
 /// a non-finite value lifts that band's head off the ladder (both probes floating).
@@ -131,6 +131,8 @@ pub struct MeshSim {
     rng: SmallRng,
     events: u64,
     faults: std::collections::HashMap<(usize, u8), (f64, f64)>,
+    restarts: u64,
+    cable_swaps: u64,
 }
 
 /// The simple band model: every band of every module at 50 mm extension.
@@ -183,6 +185,8 @@ impl MeshSim {
             source: default_source(),
             events: 0,
             faults: Default::default(),
+            restarts: 0,
+            cable_swaps: 0,
         };
         sim.start_motors();
         for i in 0..n {
@@ -228,6 +232,83 @@ impl MeshSim {
     /// Overrides corruption and loss on the link leaving module `i` by `port`.
     pub fn set_link_faults(&mut self, i: usize, port: u8, corruption: f64, loss: f64) {
         self.faults.insert((i, port), (corruption, loss));
+    }
+
+    /// Restarts module `i` in place at the current time, as a reset or a brown-out would: its
+    /// firmware starts again from its flash page, so its neighbour table, sweep state, output
+    /// queues, readings and counters are new, and its uptime (in the identity record) starts
+    /// from 0. Bytes already on a wire still arrive. Returns false when `i` is out of range.
+    pub fn restart_module(&mut self, i: usize) -> bool {
+        let Some(spec) = self.topology.modules.get(i) else {
+            return false;
+        };
+        let page = StoredState {
+            settings: self.config.settings,
+            ..StoredState::default()
+        }
+        .to_page();
+        let config = ModuleConfig {
+            id: spec.id,
+            kind: spec.kind,
+            bands: 0x0F,
+        };
+        let now_us = self.now_us();
+        let node = &mut self.nodes[i];
+        node.module.start(config, Some(&page), now_us);
+        node.switch = (0, Pull::Down);
+        self.restarts += 1;
+        self.service(i);
+        true
+    }
+
+    /// Exchanges the far ends of two ports' cables at the current time, as a person swapping
+    /// two plugs would: the cable on `(i, p)` now reaches what `(j, q)` reached and the other
+    /// way round (an unplugged port stays unplugged on its new side). Per-link fault settings
+    /// stay with the ports. Bytes already on a wire still arrive where they were going.
+    /// Both ports on the same cable is no change.
+    pub fn swap_cables(&mut self, a: (usize, u8), b: (usize, u8)) -> Result<(), TopologyError> {
+        let n = self.topology.modules.len();
+        for (m, p) in [a, b] {
+            if m >= n || p as usize >= UART_PORTS {
+                return Err(TopologyError::Dangling {
+                    module: m,
+                    port: p,
+                    far_module: m,
+                    far_port: p,
+                });
+            }
+        }
+        let link = |t: &Topology, (m, p): (usize, u8)| t.modules[m].ports[p as usize];
+        let (fa, fb) = (link(&self.topology, a), link(&self.topology, b));
+        let here = |(m, p): (usize, u8)| PortLink { module: m, port: p };
+        if a == b || fa == Some(here(b)) {
+            return Ok(());
+        }
+        let mut t = self.topology.clone();
+        t.modules[a.0].ports[a.1 as usize] = fb;
+        t.modules[b.0].ports[b.1 as usize] = fa;
+        if let Some(f) = fb {
+            t.modules[f.module].ports[f.port as usize] = Some(here(a));
+        }
+        if let Some(f) = fa {
+            t.modules[f.module].ports[f.port as usize] = Some(here(b));
+        }
+        t.validate()?;
+        self.topology = t;
+        self.cable_swaps += 1;
+        Ok(())
+    }
+
+    /// Module restarts ([`MeshSim::restart_module`]) and cable swaps
+    /// ([`MeshSim::swap_cables`]) so far.
+    pub fn disturbances(&self) -> (u64, u64) {
+        (self.restarts, self.cable_swaps)
+    }
+
+    /// Removes the override of [`MeshSim::set_link_faults`] on the link leaving module `i`
+    /// by `port`: it follows [`MeshSim::set_faults`] again.
+    pub fn clear_link_faults(&mut self, i: usize, port: u8) {
+        self.faults.remove(&(i, port));
     }
 
     /// The topology being simulated.

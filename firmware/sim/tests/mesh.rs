@@ -146,8 +146,8 @@ fn link_timing_follows_the_baud_rate() {
             .position(|p| p.is_some())
             .unwrap() as u8;
         let (_, rtt_far) = h.request(&[port], Message::Identify, 1_000_000).unwrap();
-        // Request body 9 bytes + CRC + COBS + delimiter = 13 bytes; identity reply 23 + 4 = 27.
-        let expect_us = (13 + 27) as f64 * 10.0 / baud as f64 * 1e6;
+        // Request body 9 bytes + CRC + COBS + delimiter = 13 bytes; identity reply 27 + 4 = 31.
+        let expect_us = (13 + 31) as f64 * 10.0 / baud as f64 * 1e6;
         let got = (rtt_far - rtt_relay) as f64;
         assert!(
             (got - expect_us).abs() < 2.0,
@@ -257,4 +257,107 @@ fn a_dead_link_is_routed_around_by_rediscovery() {
         let (r, _) = h.request(&m.route, Message::Identify, 100_000).unwrap();
         assert!(matches!(r, Message::Reply(Record { id: got, .. }) if got == *id));
     }
+}
+
+fn uptime_ms(h: &mut SimHost, route: &[u8]) -> u32 {
+    match h.request(route, Message::Identify, 1_000_000) {
+        Some((
+            Message::Reply(Record {
+                data: RecordData::Identity(i),
+                ..
+            }),
+            _,
+        )) => i.uptime_ms,
+        other => panic!("no identity from {route:?}: {other:?}"),
+    }
+}
+
+#[test]
+fn a_restarted_relay_forgets_its_state_and_relearns_its_neighbours() {
+    let t = Topology::quad_grid(3, 3);
+    let relay = t.relay;
+    let mut h = host(t.clone(), SimConfig::default());
+    h.sim.advance(1_200_000);
+    let before = uptime_ms(&mut h, &[]);
+    assert!(before >= 1_200, "uptime {before} ms after 1.2 s");
+    assert_eq!(
+        h.sim
+            .module(relay)
+            .neighbours()
+            .ports
+            .iter()
+            .flatten()
+            .count(),
+        t.degree(relay)
+    );
+    assert!(h.sim.restart_module(relay));
+    assert!(!h.sim.restart_module(t.modules.len()));
+    assert_eq!(h.sim.disturbances(), (1, 0));
+    // Forgotten at once: no neighbours, no counters, uptime from 0.
+    assert!(
+        h.sim
+            .module(relay)
+            .neighbours()
+            .ports
+            .iter()
+            .all(|p| p.is_none())
+    );
+    assert_eq!(h.sim.module(relay).stats().frames_in, 0);
+    let after = uptime_ms(&mut h, &[]);
+    assert!(
+        after < before,
+        "uptime {after} ms after a restart, {before} ms before"
+    );
+    // A sweep right after the restart reaches the relay alone.
+    let s = h.sweep(Query::Lengths, 50_000, 2_000, 200_000);
+    assert_eq!(s.records.len(), 1);
+    // The neighbours' next hellos (one period, 500 ms) bring the whole mesh back.
+    h.sim.advance(600_000);
+    let s = h.sweep(Query::Lengths, 50_000, 2_000, 200_000);
+    assert_eq!(s.records.len(), t.modules.len());
+}
+
+#[test]
+fn swapped_cables_are_relearnt_from_hellos() {
+    let t = Topology::quad_grid(3, 3);
+    let mut h = host(t.clone(), SimConfig::default());
+    h.sim.advance(600_000);
+    // Two cabled ports of one module that is not the relay: swap their plugs.
+    let m = (0..t.modules.len())
+        .find(|&i| i != t.relay && t.degree(i) >= 2)
+        .unwrap();
+    let ports: Vec<u8> = (0..4u8)
+        .filter(|&p| t.modules[m].ports[p as usize].is_some())
+        .collect();
+    let (p, q) = (ports[0], ports[1]);
+    let (fp, fq) = (
+        t.modules[m].ports[p as usize].unwrap(),
+        t.modules[m].ports[q as usize].unwrap(),
+    );
+    h.sim.swap_cables((m, p), (m, q)).unwrap();
+    assert_eq!(h.sim.disturbances(), (0, 1));
+    let now = h.sim.topology().clone();
+    now.validate().unwrap();
+    assert_eq!(now.modules[m].ports[p as usize], Some(fq));
+    assert_eq!(now.modules[m].ports[q as usize], Some(fp));
+    assert!(h.sim.swap_cables((m, 9), (m, q)).is_err());
+    // Within one hello period plus the expiry of the old entries, every table tells the truth.
+    h.sim.advance(2_000_000);
+    let id = |i: usize| t.modules[i].id;
+    let table = h.sim.module(m).neighbours();
+    assert_eq!(
+        table.ports[p as usize].map(|n| (n.id, n.port)),
+        Some((id(fq.module), fq.port))
+    );
+    assert_eq!(
+        table.ports[q as usize].map(|n| (n.id, n.port)),
+        Some((id(fp.module), fp.port))
+    );
+    let far = h.sim.module(fp.module).neighbours();
+    assert_eq!(
+        far.ports[fp.port as usize].map(|n| (n.id, n.port)),
+        Some((id(m), q))
+    );
+    let map = h.discover(100_000).unwrap();
+    assert_eq!(map.modules.len(), t.modules.len());
 }

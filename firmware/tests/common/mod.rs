@@ -37,8 +37,8 @@ fn lengths_strategy() -> impl Strategy<Value = Lengths> {
 
 pub fn record_strategy(q: Query) -> BoxedStrategy<Record> {
     let data: BoxedStrategy<RecordData> = match q {
-        Query::Identity => (any::<bool>(), any::<[u8; 2]>(), 0u8..16)
-            .prop_map(|(a, f, b)| {
+        Query::Identity => (any::<bool>(), any::<[u8; 2]>(), 0u8..16, any::<u32>())
+            .prop_map(|(a, f, b, u)| {
                 RecordData::Identity(Identity {
                     kind: if a {
                         ModuleKind::Actuated
@@ -47,6 +47,7 @@ pub fn record_strategy(q: Query) -> BoxedStrategy<Record> {
                     },
                     firmware: f,
                     bands: b,
+                    uptime_ms: u,
                 })
             })
             .boxed(),
