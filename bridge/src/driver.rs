@@ -8,10 +8,12 @@ use meshtwin::{Frame, Sensors};
 use meshtwin_firmware::host::{
     Enumerator, Event, MeshMap, RequestError, Requester, RequesterConfig,
 };
-use meshtwin_firmware::packet::{Hops, Lengths, Message, Query, Record, RecordData, sweep_flags};
+use meshtwin_firmware::packet::{
+    Hops, Lengths, Message, NeighbourTable, Query, Record, RecordData, sweep_flags,
+};
 
 use crate::link::Link;
-use crate::reading::reading_from_lengths;
+use crate::reading::{reading_from_lengths, reversed_reading};
 
 /// What can stop the bridge.
 #[derive(Debug, thiserror::Error)]
@@ -41,7 +43,21 @@ pub struct BridgeConfig {
     pub margin_us: u16,
     /// UART rate of the mesh, for the default budget.
     pub baud: u32,
+    /// Time between health checks, microseconds (`None`: never). A check asks the relay for
+    /// its identity (a reset shows as its uptime going back) and runs one neighbours sweep (a
+    /// cable change shows as a different table). A frame with more modules missing than the
+    /// one before (by a quarter of the order, at least two), or a sweep that timed out,
+    /// brings the next check forward to
+    /// [`CHECK_SOON_US`] after the last one. Checks run between frames, never inside one.
+    pub check_interval_us: Option<u64>,
+    /// The modules' hello period, microseconds: after a relay reset the relay relearns its
+    /// neighbours from their hellos, so cable checks wait three periods before they trust
+    /// what it says.
+    pub hello_period_us: u64,
 }
+
+/// Soonest a health check follows the last one when a frame looks wrong, microseconds.
+pub const CHECK_SOON_US: u64 = 100_000;
 
 impl Default for BridgeConfig {
     fn default() -> Self {
@@ -51,6 +67,9 @@ impl Default for BridgeConfig {
             budget_us: None,
             margin_us: 2_000,
             baud: 1_000_000,
+            check_interval_us: Some(1_000_000),
+            hello_period_us: meshtwin_firmware::config::Settings::DEFAULT.hello_period_ms as u64
+                * 1000,
         }
     }
 }
@@ -77,6 +96,93 @@ pub struct Stats {
     pub failed_commands: u64,
     /// Valid frames that answered nothing in flight (late duplicates, old sweeps).
     pub stray_frames: u64,
+    /// Health checks run (relay identity plus a neighbours sweep).
+    pub health_checks: u64,
+    /// Relay restarts detected (its uptime went back, or another relay answered).
+    pub relay_resets: u64,
+    /// Cabling changes detected and taken into the map (a cable swapped, a module unplugged
+    /// or plugged in): each one a new map from two agreeing neighbours sweeps.
+    pub topology_changes: u64,
+}
+
+impl std::fmt::Display for Stats {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(
+            f,
+            "frames {}, missing {}, incomplete sweeps {}, timed-out sweeps {}, CRC/format errors {}, \
+             timeouts {}, failed commands {}, stray {}, relay resets {}, topology changes {}, checks {}",
+            self.frames,
+            self.missing_readings,
+            self.incomplete_sweeps,
+            self.timed_out_sweeps,
+            self.rejected_frames,
+            self.command_timeouts,
+            self.failed_commands,
+            self.stray_frames,
+            self.relay_resets,
+            self.topology_changes,
+            self.health_checks
+        )
+    }
+}
+
+/// A cable as the neighbour tables give it: (module, port) to (module, port), listed from
+/// each end.
+pub type Cable = ((u64, u8), (u64, u8));
+
+/// Something the health checks found, for the caller to report and act on
+/// ([`Bridge::take_notices`]).
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum Notice {
+    /// The relay restarted: it forgot its neighbours, sweep and counters.
+    RelayReset {
+        /// The relay's ID now.
+        relay: u64,
+        /// Its uptime now, milliseconds.
+        uptime_ms: u32,
+        /// Its uptime at the check before, milliseconds.
+        was_ms: u32,
+    },
+    /// The cabling changed and the map was rebuilt from the neighbour tables.
+    TopologyChanged {
+        /// Cables (from each end) that are new.
+        added: Vec<Cable>,
+        /// Cables (from each end) that are gone.
+        removed: Vec<Cable>,
+        /// Modules in the new map.
+        modules: usize,
+    },
+}
+
+impl std::fmt::Display for Notice {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Notice::RelayReset {
+                relay,
+                uptime_ms,
+                was_ms,
+            } => write!(
+                f,
+                "relay {relay:#018x} restarted (uptime {uptime_ms} ms, {was_ms} ms at the last check)"
+            ),
+            Notice::TopologyChanged {
+                added,
+                removed,
+                modules,
+            } => {
+                write!(
+                    f,
+                    "cabling changed: {} cable end(s) new, {} gone; {modules} modules mapped",
+                    added.len(),
+                    removed.len()
+                )?;
+                for ((a, p), (b, q)) in added.iter().take(8) {
+                    write!(f, "; now {a:#018x} port {p} -> {b:#018x} port {q}")?;
+                }
+                Ok(())
+            }
+        }
+    }
 }
 
 /// One sweep's frame and how complete it is.
@@ -105,6 +211,13 @@ pub struct Bridge<L: Link> {
     events: VecDeque<Event>,
     stats: Stats,
     seq: u64,
+    relay_uptime: Option<(u64, u32, u64)>,
+    next_check_us: u64,
+    last_check_us: u64,
+    quiet_until_us: u64,
+    candidate: Option<Vec<Cable>>,
+    last_missing: usize,
+    notices: Vec<Notice>,
 }
 
 impl<L: Link> Bridge<L> {
@@ -121,10 +234,20 @@ impl<L: Link> Bridge<L> {
             events: VecDeque::new(),
             stats: Stats::default(),
             seq: 0,
+            relay_uptime: None,
+            next_check_us: 0,
+            last_check_us: 0,
+            quiet_until_us: 0,
+            candidate: None,
+            last_missing: 0,
+            notices: Vec::new(),
         };
         let mut relay = None;
         for _ in 0..config.connect_attempts.max(1) {
-            if let Some(Message::Reply(Record { id, .. })) = b.request(&[], Message::Identify)? {
+            if let Some(Message::Reply(Record { id, data })) = b.request(&[], Message::Identify)? {
+                if let RecordData::Identity(i) = data {
+                    b.relay_uptime = Some((id, i.uptime_ms, b.now_us()));
+                }
                 relay = Some(id);
                 break;
             }
@@ -132,7 +255,147 @@ impl<L: Link> Bridge<L> {
         let relay = relay.ok_or(BridgeError::NoRelay(config.connect_attempts.max(1)))?;
         tracing::info!("relay {relay:#018x} answered");
         b.enumerate()?;
+        b.last_check_us = b.now_us();
+        b.next_check_us = b.last_check_us + config.check_interval_us.unwrap_or(u64::MAX / 4);
         Ok(b)
+    }
+
+    /// What the health checks found since the last call.
+    pub fn take_notices(&mut self) -> Vec<Notice> {
+        std::mem::take(&mut self.notices)
+    }
+
+    /// Runs a health check now (as [`Bridge::next_frame`] does on its schedule): the relay's
+    /// identity, then, unless the relay restarted within three hello periods, one neighbours
+    /// sweep. A table that differs from the map is taken into it when the next check finds
+    /// the same cables, listed alike from both ends (a swap in progress is not). Findings are
+    /// counted in [`Stats`], logged as warnings and kept for [`Bridge::take_notices`].
+    pub fn check(&mut self) -> Result<(), BridgeError> {
+        self.stats.health_checks += 1;
+        let now = self.now_us();
+        self.last_check_us = now;
+        let interval = self.config.check_interval_us.unwrap_or(u64::MAX / 4);
+        self.next_check_us = now + interval;
+        if let Some(Message::Reply(Record {
+            id,
+            data: RecordData::Identity(i),
+        })) = self.request(&[], Message::Identify)?
+        {
+            let at = self.now_us();
+            if let Some((was_id, was_ms, was_at)) = self.relay_uptime {
+                let elapsed_ms = (at.saturating_sub(was_at) / 1000) as i64;
+                let advanced = i.uptime_ms.wrapping_sub(was_ms) as i32 as i64;
+                if was_id != id || advanced < elapsed_ms / 2 {
+                    self.stats.relay_resets += 1;
+                    let n = Notice::RelayReset {
+                        relay: id,
+                        uptime_ms: i.uptime_ms,
+                        was_ms,
+                    };
+                    tracing::warn!("{n}");
+                    self.notices.push(n);
+                    self.map.relay = id;
+                    self.candidate = None;
+                    self.quiet_until_us = at + 3 * self.config.hello_period_us;
+                }
+            }
+            self.relay_uptime = Some((id, i.uptime_ms, at));
+        }
+        let now = self.now_us();
+        if now < self.quiet_until_us {
+            self.next_check_us = self.next_check_us.min(self.quiet_until_us);
+            return Ok(());
+        }
+        let Some(tables) = self.neighbour_sweep()? else {
+            self.next_check_us = self.next_check_us.min(now + CHECK_SOON_US);
+            return Ok(());
+        };
+        let mut seen: Vec<Cable> = Vec::new();
+        for (id, t) in &tables {
+            for (p, n) in t.ports.iter().enumerate() {
+                if let Some(n) = n {
+                    seen.push(((*id, p as u8), (n.id, n.port)));
+                }
+            }
+        }
+        seen.sort();
+        let mut known = self.map.links();
+        known.sort();
+        let same_modules = tables.len() == self.map.modules.len()
+            && tables.keys().all(|id| self.map.modules.contains_key(id));
+        if seen == known && same_modules {
+            self.candidate = None;
+            return Ok(());
+        }
+        // Every cable listed alike from both ends (a module whose table did not come can
+        // not say; a swap in progress shows one end updated and the other not).
+        let set: std::collections::HashSet<&Cable> = seen.iter().collect();
+        let symmetric = seen
+            .iter()
+            .all(|(a, b)| !tables.contains_key(&b.0) || set.contains(&(*b, *a)));
+        if !symmetric || self.candidate.as_ref() != Some(&seen) {
+            self.candidate = symmetric.then_some(seen);
+            self.next_check_us = self
+                .next_check_us
+                .min(now + self.config.hello_period_us.min(interval));
+            return Ok(());
+        }
+        self.candidate = None;
+        let relay = self.map.relay;
+        let known_set: std::collections::HashSet<&Cable> = known.iter().collect();
+        let added: Vec<Cable> = seen
+            .iter()
+            .filter(|c| !known_set.contains(c))
+            .copied()
+            .collect();
+        let removed: Vec<Cable> = known.iter().filter(|c| !set.contains(c)).copied().collect();
+        self.map = MeshMap::build(relay, &tables);
+        self.unreached.clear();
+        self.stats.topology_changes += 1;
+        let n = Notice::TopologyChanged {
+            added,
+            removed,
+            modules: self.map.modules.len(),
+        };
+        tracing::warn!("{n}");
+        self.notices.push(n);
+        Ok(())
+    }
+
+    /// One neighbours sweep: every module's table, or `None` when the sweep timed out or came
+    /// back incomplete (then it proves nothing).
+    fn neighbour_sweep(
+        &mut self,
+    ) -> Result<Option<std::collections::BTreeMap<u64, NeighbourTable>>, BridgeError> {
+        self.events.clear();
+        let budget = self.budget_for(Query::Neighbours);
+        let sweep = self.requester.sweep(
+            Query::Neighbours,
+            budget,
+            self.config.margin_us,
+            self.now_us(),
+        )?;
+        let mut tables = std::collections::BTreeMap::new();
+        loop {
+            self.pump(Duration::from_millis(50))?;
+            while let Some(ev) = self.events.pop_front() {
+                match ev {
+                    Event::SweepBatch(b) if b.sweep == sweep => {
+                        for r in &b.records {
+                            if let RecordData::Neighbours(t) = r.data {
+                                tables.insert(r.id, t);
+                            }
+                        }
+                        if b.flags & sweep_flags::LAST != 0 {
+                            let complete = b.flags & sweep_flags::INCOMPLETE == 0;
+                            return Ok(complete.then_some(tables));
+                        }
+                    }
+                    Event::SweepTimedOut { sweep: s } if s == sweep => return Ok(None),
+                    _ => {}
+                }
+            }
+        }
     }
 
     /// Enumerates again (after a cable change); returns the number of modules reached.
@@ -186,10 +449,19 @@ impl<L: Link> Bridge<L> {
 
     /// The sweep budget in use, microseconds.
     pub fn budget_us(&self) -> u32 {
-        self.config.budget_us.unwrap_or_else(|| {
+        self.budget_for(Query::Lengths)
+    }
+
+    fn budget_for(&self, query: Query) -> u32 {
+        let scale = query.record_len() as f64 / Query::Lengths.record_len() as f64;
+        let given = self
+            .config
+            .budget_us
+            .map(|b| (b as f64 * scale.max(1.0)) as u32);
+        given.unwrap_or_else(|| {
             let n = self.map.modules.len().max(1) as f64;
             let byte_us = 10e6 / self.config.baud.max(1) as f64;
-            (8.0 * n * Query::Lengths.record_len() as f64 * byte_us).max(200_000.0) as u32
+            (8.0 * n * query.record_len() as f64 * byte_us).max(200_000.0) as u32
         })
     }
 
@@ -272,11 +544,28 @@ impl<L: Link> Bridge<L> {
     /// `order[k]` (`null` where its record did not come), read for a scene sensing `sensors`.
     /// Every reading in a frame comes from the same sweep; records of older sweeps arriving
     /// late are counted as stray and dropped.
+    ///
+    /// A health check ([`Bridge::check`]) runs first when one is due.
     pub fn next_frame(
         &mut self,
         order: &[u64],
         sensors: Sensors,
     ) -> Result<SweepFrame, BridgeError> {
+        self.next_frame_oriented(order, &[], sensors)
+    }
+
+    /// As [`Bridge::next_frame`], with `reversed[k]` true where module `order[k]` is installed
+    /// the other way round along its edge ([`crate::Assignment::reversed`]): its side a is the
+    /// edge's side b, so its sides are exchanged in the reading. Missing entries are false.
+    pub fn next_frame_oriented(
+        &mut self,
+        order: &[u64],
+        reversed: &[bool],
+        sensors: Sensors,
+    ) -> Result<SweepFrame, BridgeError> {
+        if self.config.check_interval_us.is_some() && self.now_us() >= self.next_check_us {
+            self.check()?;
+        }
         self.events.clear();
         let t = self.start.elapsed().as_secs_f64();
         let sweep = self.requester.sweep(
@@ -312,9 +601,21 @@ impl<L: Link> Bridge<L> {
         }
         let edges: Vec<_> = order
             .iter()
-            .map(|id| got.get(id).and_then(|l| reading_from_lengths(l, sensors)))
+            .enumerate()
+            .map(|(k, id)| {
+                let r = got.get(id).and_then(|l| reading_from_lengths(l, sensors));
+                match reversed.get(k) {
+                    Some(true) => r.map(reversed_reading),
+                    _ => r,
+                }
+            })
             .collect();
         let missing = edges.iter().filter(|e| e.is_none()).count();
+        let jump = missing >= self.last_missing + (order.len() / 4).max(2);
+        if self.config.check_interval_us.is_some() && (timed_out || jump) {
+            self.next_check_us = self.next_check_us.min(self.last_check_us + CHECK_SOON_US);
+        }
+        self.last_missing = missing;
         let wanted: std::collections::HashSet<&u64> = order.iter().collect();
         let unexpected = got.keys().filter(|id| !wanted.contains(id)).count();
         self.stats.frames += 1;

@@ -20,6 +20,18 @@ pub fn reading_from_lengths(l: &Lengths, sensors: Sensors) -> Option<Reading> {
     }
 }
 
+/// The reading of a module installed the other way round along its edge: its side a is the
+/// edge's side b, so the sides of each band pair are exchanged (outer stays outer).
+pub fn reversed_reading(r: Reading) -> Reading {
+    match r {
+        Reading::Bands { outer, inner } => Reading::Bands {
+            outer: [outer[1], outer[0]],
+            inner: inner.map(|i| [i[1], i[0]]),
+        },
+        length => length,
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -56,6 +68,13 @@ mod tests {
         assert_eq!(
             reading_from_lengths(&no_inner, Sensors::OuterInner),
             Some(Reading::Length { length: 0.3 })
+        );
+        assert_eq!(
+            reversed_reading(reading_from_lengths(&all, Sensors::OuterInner).unwrap()),
+            Reading::Bands {
+                outer: [0.06, 0.05],
+                inner: Some([0.07, 0.04])
+            }
         );
         let none = lengths([Ok, Ok, NoReading, Ok], LENGTH_UNKNOWN);
         assert_eq!(reading_from_lengths(&none, Sensors::Outer), None);

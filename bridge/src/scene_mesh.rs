@@ -2,8 +2,11 @@
 //! winged-edge topology (two modules are cabled when they share a vertex and a face, as the
 //! paper wires them).
 
+use std::collections::BTreeMap;
+
 use meshtwin::Topology as SceneTopology;
-use meshtwin_firmware::packet::{ModuleKind, UART_PORTS};
+use meshtwin_firmware::host::MeshMap;
+use meshtwin_firmware::packet::{ModuleKind, Neighbour, NeighbourTable, UART_PORTS};
 use meshtwin_meshsim::topology::{ModuleSpec, PortLink, Topology, module_id};
 
 /// The simulated mesh of a scene: module `e` is the scene's edge `e` (ID `module_id(e)`), its
@@ -39,6 +42,28 @@ pub fn mesh_of_scene(topology: &SceneTopology, relay: usize) -> Topology {
         relay,
         edges: None,
     }
+}
+
+/// The map a clean enumeration of `mesh` finds: every module's neighbour table as its cables
+/// say, breadth-first from the relay (modules no cable path reaches are left out).
+pub fn map_of_mesh(mesh: &Topology) -> MeshMap {
+    let tables: BTreeMap<u64, NeighbourTable> = mesh
+        .modules
+        .iter()
+        .map(|m| {
+            let ports = m.ports.map(|l| {
+                l.and_then(|l| {
+                    mesh.modules.get(l.module).map(|far| Neighbour {
+                        id: far.id,
+                        port: l.port,
+                    })
+                })
+            });
+            (m.id, NeighbourTable { ports })
+        })
+        .collect();
+    let relay = mesh.modules.get(mesh.relay).map_or(0, |m| m.id);
+    MeshMap::build(relay, &tables)
 }
 
 #[cfg(test)]

@@ -11,7 +11,7 @@ use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
-use meshtwin_meshsim::{MeshSim, SimConfig, Topology, TopologyError};
+use meshtwin_meshsim::{BandSource, MeshSim, SimConfig, Topology, TopologyError};
 use rand::rngs::SmallRng;
 use rand::{RngExt, SeedableRng};
 use serialport::TTYPort;
@@ -36,7 +36,50 @@ pub enum SimRelayError {
     Pty(#[from] serialport::Error),
 }
 
+/// A disturbance of the running mesh ([`SimRelay::inject`], [`SimRelay::schedule`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Fault {
+    /// Corruption (one bit flipped) and loss probabilities per byte on every UART link.
+    Faults {
+        /// Corruption probability.
+        corruption: f64,
+        /// Loss probability.
+        loss: f64,
+    },
+    /// Corruption and loss per byte on the USB link toward the computer.
+    UsbFaults {
+        /// Corruption probability.
+        corruption: f64,
+        /// Loss probability.
+        loss: f64,
+    },
+    /// Every cable of a module pulled (both directions lose every byte).
+    Unplug {
+        /// Module index.
+        module: usize,
+    },
+    /// The cables of an unplugged module back in (they follow the mesh-wide faults again).
+    Replug {
+        /// Module index.
+        module: usize,
+    },
+    /// A module restarts ([`MeshSim::restart_module`]); the relay's index for a relay reset.
+    Restart {
+        /// Module index.
+        module: usize,
+    },
+    /// The plugs of two ports exchanged ([`MeshSim::swap_cables`]).
+    SwapCables {
+        /// One port: module index and port.
+        a: (usize, u8),
+        /// The other port.
+        b: (usize, u8),
+    },
+}
+
 enum Command {
+    Inject(Fault),
+    Schedule(u64, Fault),
     Faults {
         corruption: f64,
         loss: f64,
@@ -69,6 +112,14 @@ pub struct SimRelayReport {
     pub sim_us: u64,
     /// Largest amount simulated time fell behind wall time, microseconds.
     pub max_lag_us: u64,
+    /// Module restarts carried out.
+    pub restarts: u64,
+    /// Cable swaps carried out.
+    pub cable_swaps: u64,
+    /// Modules unplugged.
+    pub unplugs: u64,
+    /// Faults refused (a module or port that does not exist).
+    pub refused: u64,
 }
 
 /// A running simulated relay.
@@ -108,6 +159,19 @@ impl SimRelay {
         let _ = self.control.send(Command::UsbFaults { corruption, loss });
     }
 
+    /// Applies `fault` at once.
+    pub fn inject(&self, fault: Fault) {
+        let _ = self.control.send(Command::Inject(fault));
+    }
+
+    /// Applies `fault` when the simulated clock is `at` past the simulation's start (the
+    /// settling before the first byte, [`SETTLE_US`], not counted).
+    pub fn schedule(&self, at: Duration, fault: Fault) {
+        let _ = self
+            .control
+            .send(Command::Schedule(at.as_micros() as u64, fault));
+    }
+
     /// Stops the simulation and returns its report.
     pub fn stop(mut self) -> SimRelayReport {
         self.finish()
@@ -132,9 +196,24 @@ impl Drop for SimRelay {
 /// [`SimRelay::path`] with [`serialport::new`] (any baud: a pty ignores it).
 pub fn start_sim_relay(topology: Topology, config: SimConfig) -> Result<SimRelay, SimRelayError> {
     topology.validate()?;
+    start_sim_relay_with_source(topology, config, None)
+}
+
+/// As [`start_sim_relay`], with the band model `make_source` builds.
+pub fn start_sim_relay_with_source(
+    topology: Topology,
+    config: SimConfig,
+    make_source: Option<SourceFactory>,
+) -> Result<SimRelay, SimRelayError> {
+    topology.validate()?;
     let (master, slave) = TTYPort::pair()?;
     let path = serialport::SerialPort::name(&slave);
-    let mut r = start_sim_on_link(topology, config, SerialLink::from_port(Box::new(master)))?;
+    let mut r = start_sim_with_source(
+        topology,
+        config,
+        SerialLink::from_port(Box::new(master)),
+        make_source,
+    )?;
     r.path = path;
     r._slave = Some(slave);
     Ok(r)
@@ -147,6 +226,20 @@ pub fn start_sim_on_link(
     config: SimConfig,
     link: impl Link + Send + 'static,
 ) -> Result<SimRelay, SimRelayError> {
+    start_sim_with_source(topology, config, link, None)
+}
+
+/// Makes a band model in the simulation's thread (a [`BandSource`] is not `Send`).
+pub type SourceFactory = Box<dyn FnOnce() -> BandSource + Send>;
+
+/// As [`start_sim_on_link`], with the band model `make_source` builds (the simulator's
+/// default, every band at 50 mm, when `None`).
+pub fn start_sim_with_source(
+    topology: Topology,
+    config: SimConfig,
+    link: impl Link + Send + 'static,
+    make_source: Option<SourceFactory>,
+) -> Result<SimRelay, SimRelayError> {
     topology.validate()?;
     let (control, commands) = channel();
     let seed = config.seed;
@@ -155,7 +248,12 @@ pub fn start_sim_on_link(
         .spawn(move || {
             // MeshSim holds a boxed band source that is not Send: build it in this thread.
             match MeshSim::new(topology, config) {
-                Ok(sim) => shuttle(sim, link, commands, seed),
+                Ok(mut sim) => {
+                    if let Some(make) = make_source {
+                        sim.set_band_source(make());
+                    }
+                    shuttle(sim, link, commands, seed)
+                }
                 Err(_) => SimRelayReport::default(),
             }
         })
@@ -182,9 +280,15 @@ fn shuttle(
     sim.advance(SETTLE_US);
     let start = Instant::now();
     let mut buf = [0u8; 4096];
+    let mut plan: Vec<(u64, Fault)> = Vec::new();
     loop {
         loop {
             match commands.try_recv() {
+                Ok(Command::Inject(f)) => apply(&mut sim, f, &mut usb, &mut report),
+                Ok(Command::Schedule(at, f)) => {
+                    plan.push((SETTLE_US + at, f));
+                    plan.sort_by_key(|(t, _)| *t);
+                }
                 Ok(Command::Faults { corruption, loss }) => sim.set_faults(corruption, loss),
                 Ok(Command::LinkFaults {
                     module,
@@ -205,6 +309,10 @@ fn shuttle(
                 }
                 Err(TryRecvError::Empty) => break,
             }
+        }
+        while plan.first().is_some_and(|(t, _)| *t <= sim.now_us()) {
+            let (_, f) = plan.remove(0);
+            apply(&mut sim, f, &mut usb, &mut report);
         }
         match link.read_timeout(&mut buf, STEP) {
             Ok(n) => {
@@ -240,6 +348,57 @@ fn shuttle(
         report.bytes_out += out.len() as u64;
         if let Err(e) = link.write_all_bytes(&out) {
             tracing::debug!("simulated relay: write toward the computer failed: {e}");
+        }
+    }
+}
+
+fn apply(sim: &mut MeshSim, fault: Fault, usb: &mut (f64, f64), report: &mut SimRelayReport) {
+    let n = sim.topology().modules.len();
+    let cables = |sim: &MeshSim, module: usize| -> Vec<(usize, u8)> {
+        let mut v = Vec::new();
+        for (p, l) in sim.topology().modules[module].ports.iter().enumerate() {
+            if let Some(l) = l {
+                v.push((module, p as u8));
+                v.push((l.module, l.port));
+            }
+        }
+        v
+    };
+    match fault {
+        Fault::Faults { corruption, loss } => sim.set_faults(corruption, loss),
+        Fault::UsbFaults { corruption, loss } => {
+            *usb = (corruption.clamp(0.0, 1.0), loss.clamp(0.0, 1.0));
+        }
+        Fault::Unplug { module } if module < n => {
+            for (i, p) in cables(sim, module) {
+                sim.set_link_faults(i, p, 0.0, 1.0);
+            }
+            report.unplugs += 1;
+            tracing::info!("simulated mesh: module {module} unplugged");
+        }
+        Fault::Replug { module } if module < n => {
+            for (i, p) in cables(sim, module) {
+                sim.clear_link_faults(i, p);
+            }
+            tracing::info!("simulated mesh: module {module} plugged back in");
+        }
+        Fault::Restart { module } if sim.restart_module(module) => {
+            report.restarts += 1;
+            tracing::info!("simulated mesh: module {module} restarted");
+        }
+        Fault::SwapCables { a, b } if sim.swap_cables(a, b).is_ok() => {
+            report.cable_swaps += 1;
+            tracing::info!(
+                "simulated mesh: plugs of module {} port {} and module {} port {} swapped",
+                a.0,
+                a.1,
+                b.0,
+                b.1
+            );
+        }
+        other => {
+            report.refused += 1;
+            tracing::warn!("simulated mesh: fault {other:?} names no such module or port");
         }
     }
 }
