@@ -326,6 +326,9 @@ type Placed = Vec<Option<(usize, bool)>>;
 /// direction of its far module (2 to this power growths at most per seed).
 const MAX_BRANCHES: usize = 6;
 
+/// A heap entry: (more than one cable, votes, (module, edge) lowest first, reversed).
+type Vote = (bool, u32, std::cmp::Reverse<(usize, usize)>, bool);
+
 /// A candidate assignment being grown by votes.
 #[derive(Clone)]
 struct Growth<'a> {
@@ -337,7 +340,7 @@ struct Growth<'a> {
     // Max-heap: modules with more than one cable first (a module on one cable votes for
     // nothing, and one wrong cable places it anywhere), then the most votes, then the lowest
     // module and edge (deterministic).
-    heap: BinaryHeap<(bool, u32, std::cmp::Reverse<(usize, usize)>, bool)>,
+    heap: BinaryHeap<Vote>,
     // Far modules a placed module's cable puts on a wing edge, but whose port fits neither
     // direction there (a swapped plug): where to branch when the votes run out.
     weak: Vec<(usize, usize)>,

@@ -88,18 +88,20 @@ fn start(t: &Topology) -> (SimRelay, Bridge<PipeEnd>) {
     (sim, b)
 }
 
-/// Frames until `done` holds for one (at most `limit`), each checked to be one moment and
-/// one sweep; returns them.
+/// Frames until `done` holds for one (giving up after `limit_s` seconds of wall time: the
+/// mesh's hellos and the health checks run on the clock, not per frame), each checked to be
+/// one moment and one sweep; returns them.
 fn frames_until(
     b: &mut Bridge<PipeEnd>,
     order: &[u64],
     reversed: &[bool],
-    limit: usize,
+    limit_s: u64,
     sweeps: &mut BTreeSet<u16>,
     mut done: impl FnMut(&SweepFrame, &Bridge<PipeEnd>) -> bool,
 ) -> Vec<SweepFrame> {
     let mut out = Vec::new();
-    for _ in 0..limit {
+    let until = std::time::Instant::now() + Duration::from_secs(limit_s);
+    while std::time::Instant::now() < until {
         let f = b
             .next_frame_oriented(order, reversed, Sensors::OuterInner)
             .unwrap();
@@ -120,7 +122,7 @@ fn frames_until(
             return out;
         }
     }
-    panic!("condition not reached in {limit} frames: {:?}", b.stats());
+    panic!("condition not reached in {limit_s} s: {:?}", b.stats());
 }
 
 #[test]
@@ -134,7 +136,7 @@ fn a_relay_reset_is_detected_and_the_stream_recovers_without_reconnecting() {
     let reversed = m.assignment.reversed.clone();
     let mut sweeps = BTreeSet::new();
     // A clean stream first, past a few health checks.
-    let clean = frames_until(&mut b, &order, &reversed, 400, &mut sweeps, |_, b| {
+    let clean = frames_until(&mut b, &order, &reversed, 20, &mut sweeps, |_, b| {
         b.stats().health_checks >= 2
     });
     assert!(clean.iter().all(|f| f.missing == 0));
@@ -143,7 +145,7 @@ fn a_relay_reset_is_detected_and_the_stream_recovers_without_reconnecting() {
     sim.inject(Fault::Restart { module: t.relay });
     // The relay forgot its neighbours: frames lose the mesh until their next hellos.
     let mut saw_gap = false;
-    frames_until(&mut b, &order, &reversed, 600, &mut sweeps, |f, b| {
+    frames_until(&mut b, &order, &reversed, 20, &mut sweeps, |f, b| {
         saw_gap |= f.missing > 0;
         b.stats().relay_resets > 0
     });
@@ -156,11 +158,11 @@ fn a_relay_reset_is_detected_and_the_stream_recovers_without_reconnecting() {
     assert!(notices[0].to_string().contains("restarted"));
     // Complete frames again, same order, same connection.
     let seq_before = b.stats().frames;
-    frames_until(&mut b, &order, &reversed, 600, &mut sweeps, |f, _| {
+    frames_until(&mut b, &order, &reversed, 20, &mut sweeps, |f, _| {
         f.missing == 0
     });
     // Past the quiet time (three hello periods) the checks find the same cabling: no change.
-    frames_until(&mut b, &order, &reversed, 800, &mut sweeps, |f, b| {
+    frames_until(&mut b, &order, &reversed, 20, &mut sweeps, |f, b| {
         f.missing == 0 && b.stats().health_checks >= 10
     });
     let s = b.stats();
@@ -182,7 +184,7 @@ fn a_swapped_cable_is_detected_rematched_and_named() {
     let order = m.assignment.order();
     let reversed = m.assignment.reversed.clone();
     let mut sweeps = BTreeSet::new();
-    frames_until(&mut b, &order, &reversed, 200, &mut sweeps, |_, b| {
+    frames_until(&mut b, &order, &reversed, 20, &mut sweeps, |_, b| {
         b.stats().health_checks >= 1
     });
     // Two plugs of a module that is not the relay.
@@ -206,7 +208,7 @@ fn a_swapped_cable_is_detected_rematched_and_named() {
         a: (victim, p),
         b: (victim, q),
     });
-    frames_until(&mut b, &order, &reversed, 800, &mut sweeps, |_, b| {
+    frames_until(&mut b, &order, &reversed, 20, &mut sweeps, |_, b| {
         b.stats().topology_changes > 0
     });
     let notices = b.take_notices();
@@ -229,7 +231,7 @@ fn a_swapped_cable_is_detected_rematched_and_named() {
     assert_eq!(again.assignment, m.assignment);
     assert_eq!(wrong(&again.mismatches), want);
     // Frames stay complete (sweeps follow the new cables by themselves).
-    frames_until(&mut b, &order, &reversed, 200, &mut sweeps, |f, _| {
+    frames_until(&mut b, &order, &reversed, 20, &mut sweeps, |f, _| {
         f.missing == 0
     });
     // Swapped back: another change, and the mesh agrees with the scene again.
@@ -237,7 +239,7 @@ fn a_swapped_cable_is_detected_rematched_and_named() {
         a: (victim, p),
         b: (victim, q),
     });
-    frames_until(&mut b, &order, &reversed, 800, &mut sweeps, |_, b| {
+    frames_until(&mut b, &order, &reversed, 20, &mut sweeps, |_, b| {
         b.stats().topology_changes > 1
     });
     assert!(check_cabling(&m.assignment, b.map(), &scene).is_empty());
@@ -262,7 +264,7 @@ fn a_scheduled_fault_plan_runs_on_the_simulated_clock() {
         &mut b,
         &order,
         &m.assignment.reversed,
-        1500,
+        20,
         &mut sweeps,
         |f, _| {
             let k = order.iter().position(|&id| id == t.modules[5].id).unwrap();
