@@ -81,3 +81,125 @@ fn bridge_reads_the_simulated_wall_through_its_pseudo_terminal() {
         .unwrap();
     assert!(r.status.success(), "{}", String::from_utf8_lossy(&r.stderr));
 }
+
+/// The count after `label` in the bridge's last line (`done: frames 10, missing 0, ...`).
+fn count(status: &str, label: &str) -> u64 {
+    let done = status
+        .lines()
+        .rev()
+        .find(|l| l.starts_with("done: "))
+        .unwrap_or_else(|| panic!("no final line in {status}"));
+    let at = done
+        .find(&format!("{label} "))
+        .unwrap_or_else(|| panic!("no {label:?} in {done:?}"));
+    done[at + label.len() + 1..]
+        .split(|c: char| !c.is_ascii_digit())
+        .next()
+        .and_then(|n| n.parse().ok())
+        .unwrap_or_else(|| panic!("no count after {label:?} in {done:?}"))
+}
+
+#[test]
+fn bridge_detects_and_rides_out_faults_injected_by_simulate() {
+    let scene_path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/scenes/wall.scene.json");
+    let scene = meshtwin::Scene::read(std::fs::File::open(&scene_path).unwrap()).unwrap();
+    // Two plugged ports of one module that is not the relay, and another module to unplug.
+    let mesh = meshtwin_bridge::mesh_of_scene(scene.topology(), 0);
+    let victim = (1..mesh.modules.len())
+        .find(|&i| mesh.degree(i) >= 2)
+        .unwrap();
+    let ports: Vec<usize> = (0..4)
+        .filter(|&p| mesh.modules[victim].ports[p].is_some())
+        .collect();
+    let unplugged = (victim + 10) % mesh.modules.len();
+    let swap = format!("{victim}:{},{victim}:{}@3.5", ports[0], ports[1]);
+    let unplug = format!("{unplugged}@1..1.6");
+    let mut sim = meshtwin()
+        .args(["simulate", "--seconds", "120", "--scene"])
+        .arg(&scene_path)
+        .args([
+            "--crc-error-rate",
+            "0.00001",
+            "--usb-crc-error-rate",
+            "0.00005",
+        ])
+        .args([
+            "--unplug",
+            &unplug,
+            "--relay-reset-at",
+            "2.2",
+            "--swap-cable",
+            &swap,
+        ])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(sim.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    let port = first.trim().to_string();
+    assert!(port.starts_with("/dev/"), "{first:?}");
+
+    let dir = tempfile::tempdir().unwrap();
+    let record = dir.path().join("faults.frames");
+    let frames = 480;
+    let out = meshtwin()
+        .args([
+            "bridge",
+            "--port",
+            &port,
+            "--check-interval",
+            "0.4",
+            "--scene",
+        ])
+        .arg(&scene_path)
+        .args(["--frames", &frames.to_string(), "--record"])
+        .arg(&record)
+        .output()
+        .unwrap();
+    let _ = sim.kill();
+    let _ = sim.wait();
+    let status = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{status}");
+    // Matched by cabling at the start, exactly.
+    assert!(status.contains("matched by cabling: "), "{status}");
+    let before_faults = status.split("warning:").next().unwrap();
+    assert!(!before_faults.contains("mismatch"), "{status}");
+    // Every frame came, the USB corruption was counted, the reset seen once.
+    assert_eq!(count(&status, "frames"), frames, "{status}");
+    assert!(count(&status, "CRC/format errors") > 0, "{status}");
+    assert_eq!(count(&status, "relay resets"), 1, "{status}");
+    assert!(status.contains("restarted (uptime"), "{status}");
+    // The unplug, its return and the swap: cabling changes taken into the map, and the
+    // swapped plugs named.
+    assert!(count(&status, "topology changes") >= 1, "{status}");
+    assert!(status.contains("wrong cabling at module"), "{status}");
+    assert!(count(&status, "missing") > 0, "{status}");
+    // The recording holds every frame, and frames are complete again at the end.
+    let replay = meshtwin()
+        .arg("replay")
+        .arg("--fast")
+        .arg(&record)
+        .output()
+        .unwrap();
+    assert!(replay.status.success());
+    let lines: Vec<&str> = std::str::from_utf8(&replay.stdout)
+        .unwrap()
+        .lines()
+        .collect();
+    assert_eq!(lines.len() as u64, frames);
+    let complete = lines[lines.len() - 20..]
+        .iter()
+        .filter(|l| {
+            meshtwin::Frame::read(l.as_bytes())
+                .unwrap()
+                .edges
+                .iter()
+                .all(|e| e.is_some())
+        })
+        .count();
+    assert!(complete > 0, "no complete frame among the last 20");
+}

@@ -1,18 +1,23 @@
 //! `meshtwin simulate`: a simulated mesh whose relay is a pseudo-terminal any program can open
-//! as a serial port.
+//! as a serial port, with faults injected on a schedule.
 
 use std::io::Write;
 use std::path::PathBuf;
+use std::str::FromStr;
 use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Args;
-use meshtwin_bridge::{mesh_of_scene, start_sim_relay};
+use meshtwin_bridge::{Fault, mesh_of_scene, start_sim_relay};
 use meshtwin_meshsim::SimConfig;
 
 use super::io::read_scene;
 
 /// Arguments of `meshtwin simulate`.
+///
+/// Times are seconds of simulated time from the start of the simulation (which runs at wall
+/// speed), written `2.5` or `2.5s`. Modules are named by their scene edge (module `e` is edge
+/// `e`), ports 0..=3 as in `docs/bridge.md`.
 #[derive(Args, Debug)]
 pub struct SimulateArgs {
     /// The scene whose mesh to simulate (modules cabled as their winged edges).
@@ -27,24 +32,185 @@ pub struct SimulateArgs {
     /// Stop after this many seconds (default: run until killed).
     #[arg(long)]
     pub seconds: Option<f64>,
+    /// Probability that a byte on a UART link arrives with one bit flipped (its frame then
+    /// fails the CRC at the next module), from the start.
+    #[arg(long, default_value_t = 0.0, value_parser = probability)]
+    pub crc_error_rate: f64,
+    /// Probability that a byte on a UART link is lost, from the start.
+    #[arg(long, default_value_t = 0.0, value_parser = probability)]
+    pub drop_rate: f64,
+    /// Probability that a byte from the relay to the computer arrives with one bit flipped
+    /// (the bridge counts the frame as a CRC/format error).
+    #[arg(long, default_value_t = 0.0, value_parser = probability)]
+    pub usb_crc_error_rate: f64,
+    /// Probability that a byte from the relay to the computer is lost.
+    #[arg(long, default_value_t = 0.0, value_parser = probability)]
+    pub usb_drop_rate: f64,
+    /// Pull every cable of a module at a time, and plug them back at an optional later time:
+    /// `EDGE@START` or `EDGE@START..END` (e.g. `12@2..3.5`). Repeatable.
+    #[arg(long, value_name = "EDGE@START[..END]")]
+    pub unplug: Vec<Unplug>,
+    /// Restart the relay at this time: its neighbour table, sweep state, counters and uptime
+    /// start again. Repeatable.
+    #[arg(long, value_name = "T")]
+    pub relay_reset_at: Vec<Seconds>,
+    /// Exchange the plugs of two ports at a time: `EDGE:PORT,EDGE:PORT@T` (e.g. `7:0,7:1@4`).
+    /// Repeatable.
+    #[arg(long, value_name = "EDGE:PORT,EDGE:PORT@T")]
+    pub swap_cable: Vec<Swap>,
+}
+
+fn probability(s: &str) -> Result<f64, String> {
+    let p: f64 = s.parse().map_err(|_| format!("{s:?} is not a number"))?;
+    if (0.0..=1.0).contains(&p) {
+        Ok(p)
+    } else {
+        Err(format!("{p} is not a probability (0 to 1)"))
+    }
+}
+
+/// A time in seconds from the start of the simulation.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Seconds(pub f64);
+
+impl FromStr for Seconds {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let t: f64 = s
+            .trim()
+            .trim_end_matches('s')
+            .parse()
+            .map_err(|_| format!("{s:?} is not a time in seconds"))?;
+        if t.is_finite() && t >= 0.0 {
+            Ok(Seconds(t))
+        } else {
+            Err(format!(
+                "{s:?} is not a time from the start (0 or more seconds)"
+            ))
+        }
+    }
+}
+
+impl Seconds {
+    fn duration(self) -> Duration {
+        Duration::from_secs_f64(self.0)
+    }
+}
+
+/// `--unplug EDGE@START[..END]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Unplug {
+    /// The module (scene edge).
+    pub edge: usize,
+    /// When its cables are pulled.
+    pub start: Seconds,
+    /// When they are plugged back, if ever.
+    pub end: Option<Seconds>,
+}
+
+impl FromStr for Unplug {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (edge, times) = s
+            .split_once('@')
+            .ok_or_else(|| format!("{s:?}: expected EDGE@START or EDGE@START..END"))?;
+        let edge = edge
+            .trim()
+            .parse()
+            .map_err(|_| format!("{s:?}: {edge:?} is not an edge number"))?;
+        let (start, end) = match times.split_once("..") {
+            Some((a, b)) => (a.parse::<Seconds>()?, Some(b.parse::<Seconds>()?)),
+            None => (times.parse::<Seconds>()?, None),
+        };
+        if end.is_some_and(|e| e.0 <= start.0) {
+            return Err(format!("{s:?}: the end is not after the start"));
+        }
+        Ok(Unplug { edge, start, end })
+    }
+}
+
+/// `--swap-cable EDGE:PORT,EDGE:PORT@T`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Swap {
+    /// One port: module (scene edge) and port.
+    pub a: (usize, u8),
+    /// The other port.
+    pub b: (usize, u8),
+    /// When.
+    pub at: Seconds,
+}
+
+impl FromStr for Swap {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let bad = || format!("{s:?}: expected EDGE:PORT,EDGE:PORT@T (e.g. 7:0,7:1@4)");
+        let (ports, at) = s.split_once('@').ok_or_else(bad)?;
+        let (a, b) = ports.split_once(',').ok_or_else(bad)?;
+        let port = |x: &str| -> Result<(usize, u8), String> {
+            let (e, p) = x.split_once(':').ok_or_else(bad)?;
+            let e = e.trim().parse().map_err(|_| bad())?;
+            let p: u8 = p.trim().parse().map_err(|_| bad())?;
+            if p > 3 {
+                return Err(format!("{s:?}: port {p} is not 0..=3"));
+            }
+            Ok((e, p))
+        };
+        Ok(Swap {
+            a: port(a)?,
+            b: port(b)?,
+            at: at.parse()?,
+        })
+    }
 }
 
 /// Runs the subcommand: prints the pseudo-terminal's path as the first line of its output.
 pub fn run(args: &SimulateArgs) -> Result<()> {
     let scene = read_scene(&args.scene)?;
-    if args.relay >= scene.edge_count() {
+    let edges = scene.edge_count();
+    if args.relay >= edges {
         anyhow::bail!(
-            "--relay {} is not an edge of the scene ({} edges)",
-            args.relay,
-            scene.edge_count()
+            "--relay {} is not an edge of the scene ({edges} edges)",
+            args.relay
         );
+    }
+    for u in &args.unplug {
+        if u.edge >= edges {
+            anyhow::bail!("--unplug {}: no such edge ({edges} edges)", u.edge);
+        }
+    }
+    for s in &args.swap_cable {
+        for (e, _) in [s.a, s.b] {
+            if e >= edges {
+                anyhow::bail!("--swap-cable: edge {e} is not in the scene ({edges} edges)");
+            }
+        }
     }
     let mesh = mesh_of_scene(scene.topology(), args.relay);
     let config = SimConfig {
         baud: args.baud,
+        corruption: args.crc_error_rate,
+        loss: args.drop_rate,
         ..SimConfig::default()
     };
     let sim = start_sim_relay(mesh, config).context("cannot start the simulated mesh")?;
+    if args.usb_crc_error_rate > 0.0 || args.usb_drop_rate > 0.0 {
+        sim.inject(Fault::UsbFaults {
+            corruption: args.usb_crc_error_rate,
+            loss: args.usb_drop_rate,
+        });
+    }
+    for u in &args.unplug {
+        sim.schedule(u.start.duration(), Fault::Unplug { module: u.edge });
+        if let Some(end) = u.end {
+            sim.schedule(end.duration(), Fault::Replug { module: u.edge });
+        }
+    }
+    for t in &args.relay_reset_at {
+        sim.schedule(t.duration(), Fault::Restart { module: args.relay });
+    }
+    for s in &args.swap_cable {
+        sim.schedule(s.at.duration(), Fault::SwapCables { a: s.a, b: s.b });
+    }
     let path = sim
         .path()
         .context("the simulated relay has no path")?
@@ -54,10 +220,8 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     out.flush()?;
     drop(out);
     eprintln!(
-        "simulating {} T-Modules at {} baud; relay (edge {}) on {path}",
-        scene.edge_count(),
-        args.baud,
-        args.relay
+        "simulating {edges} T-Modules at {} baud; relay (edge {}) on {path}",
+        args.baud, args.relay
     );
     let started = Instant::now();
     loop {
@@ -72,4 +236,42 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     let report = sim.stop();
     eprintln!("stopped: {report:?}");
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn fault_arguments_parse_and_refuse_nonsense() {
+        assert_eq!(
+            "12@2..3.5s".parse::<Unplug>(),
+            Ok(Unplug {
+                edge: 12,
+                start: Seconds(2.0),
+                end: Some(Seconds(3.5))
+            })
+        );
+        assert_eq!("3@1".parse::<Unplug>().unwrap().end, None);
+        assert!(
+            "3@2..1"
+                .parse::<Unplug>()
+                .unwrap_err()
+                .contains("not after")
+        );
+        assert!("x@1".parse::<Unplug>().is_err());
+        assert_eq!(
+            "7:0,7:1@4".parse::<Swap>(),
+            Ok(Swap {
+                a: (7, 0),
+                b: (7, 1),
+                at: Seconds(4.0)
+            })
+        );
+        assert!("7:0,7:4@4".parse::<Swap>().unwrap_err().contains("port 4"));
+        assert!("7:0@4".parse::<Swap>().is_err());
+        assert!("-1".parse::<Seconds>().is_err());
+        assert!(probability("1.5").is_err());
+        assert_eq!(probability("0.01"), Ok(0.01));
+    }
 }
