@@ -751,7 +751,14 @@ pub fn match_topology(mesh: &MeshMap, scene: &Scene, options: MatchOptions) -> T
     // The relay's own cables can be the wrong ones (a relay on one cable, swapped): then no
     // growth from it is right. Seeds on its cabled neighbours, on any edge, find the rest;
     // a given relay edge must then hold the relay.
-    if !perfect(&pool) {
+    // Only when the best so far leaves the relay's cable unexplained, or more cable ends than
+    // one swapped pair of plugs moves (four): these seeds cost as much again per cable of
+    // the relay.
+    let doubtful = pool.best.first().is_none_or(|(s, at)| {
+        let agree = agreement(&d, edges, at);
+        at[relay].is_none() || agree[relay].0 < agree[relay].1 || cable_ends - *s > 4
+    });
+    if !perfect(&pool) && doubtful {
         let neighbours: Vec<usize> = d.ports[relay].iter().flatten().map(|(m, _)| *m).collect();
         for &x in &neighbours {
             for e in 0..edges.len() {
