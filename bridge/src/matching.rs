@@ -695,6 +695,14 @@ fn assignment_of(at: &[Option<(usize, bool)>], d: &Dense, edge_count: usize) -> 
 /// score as well (a symmetry of the scene the relay's position does not break: the mesh alone
 /// cannot say which is right). Candidates whose relay edge has as many wings as the relay has
 /// cables are tried first; the others only when none of those is exact.
+///
+/// Safeguards against wrong cables: a growth that stalls on a plug fitting neither direction
+/// tries both; modules on one cable are placed last; when the best candidate leaves the
+/// relay's own cable unexplained (or misses more than four cable ends), the relay's
+/// neighbours are tried as seeds too; each candidate is grown again from its core of modules
+/// whose two or more cables all agree and completed (the last few modules tried in every free
+/// place), and the best few are repaired (two modules exchanged or one turned where that
+/// explains more). It remains a heuristic: `docs/bridge.md` gives how often it finds the truth.
 pub fn match_topology(mesh: &MeshMap, scene: &Scene, options: MatchOptions) -> TopologyMatch {
     let edges = scene.topology().edges();
     let d = Dense::new(mesh);
