@@ -23,7 +23,7 @@ use crate::geometry::{GEOMETRY_FORMAT, Geometry, Residuals, TermResidual};
 use crate::module::{MemberLayout, SegmentKind};
 use crate::scene::{Prior, Scene};
 use crate::sensing::Sensed;
-use crate::solve::{Goal, Limits, NormalEquations, Outcome, Problem, Solver};
+use crate::solve::{ExportedProblem, Goal, Limits, NormalEquations, Outcome, Problem, Solver};
 
 type V3 = Vector3<f64>;
 type Vertices = Vec<[f64; 3]>;
@@ -104,6 +104,8 @@ pub struct Reconstructor {
     /// the inverse solve adds its surface rows and relaxes the data rows here. `None` for
     /// plain reconstruction.
     pub(crate) refine_hook: Option<RefineHook>,
+    /// When set, the refinement pass writes its problem here instead of solving it.
+    capture: Option<Option<ExportedProblem>>,
 }
 
 /// Edits a refinement problem before it is solved (see [`Reconstructor::refine_hook`]).
@@ -123,6 +125,7 @@ impl Reconstructor {
             scene,
             start_normals,
             refine_hook: None,
+            capture: None,
         }
     }
 
@@ -140,6 +143,34 @@ impl Reconstructor {
     /// of the previous result. Its member polylines must have this scene's point counts.
     pub fn warm_start_from(&mut self, geometry: &Geometry, variant: Variant) {
         self.previous = Some((variant, geometry.vertices.clone(), geometry.members.clone()));
+    }
+
+    /// The refinement problem that [`Reconstructor::solve`] with the full variant would solve
+    /// for `frame`, at its start (after the coarse pass, or at the previous result when warm),
+    /// written out for another solver. The reconstructor's state is left as it was.
+    pub fn refinement_problem(
+        &mut self,
+        frame: &Frame,
+        options: &Options,
+    ) -> Result<ExportedProblem> {
+        let previous = self.previous.clone();
+        let last_sensed = self.last_sensed.clone();
+        self.capture = Some(None);
+        let solved = self.solve(
+            frame,
+            &Options {
+                variant: Variant::Full,
+                ..*options
+            },
+        );
+        let captured = self.capture.take().flatten();
+        self.previous = previous;
+        self.last_sensed = last_sensed;
+        solved?;
+        captured.ok_or_else(|| crate::Error::Invalid {
+            what: "frame".to_string(),
+            message: "the scene has no refinement problem to export".to_string(),
+        })
     }
 
     /// Reconstructs the geometry of one frame. Warm-starts from the previous frame's result
@@ -673,6 +704,18 @@ impl Reconstructor {
         }
         if let Some(hook) = self.refine_hook.as_mut() {
             hook(&mut prob, layouts);
+        }
+        if let Some(slot) = self.capture.as_mut() {
+            *slot = Some(ExportedProblem::of(&prob));
+            prob.refresh();
+            prob.evaluate(false);
+            let outcome = Outcome {
+                converged: false,
+                iterations: 0,
+                step: f64::INFINITY,
+                energy: 0.0,
+            };
+            return (prob, outcome);
         }
         let outcome = run(options.solver, &mut prob, &mut self.refine_normal, limits);
         (prob, outcome)

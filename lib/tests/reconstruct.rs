@@ -231,3 +231,42 @@ fn both_solvers_reach_the_same_equilibrium() {
     );
     assert!(dr.iterations > fast.iterations);
 }
+
+#[test]
+fn the_exported_refinement_problem_is_the_one_solved() {
+    let scene = wall();
+    let shape = displaced(&scene, |[x, y, _]| {
+        0.1 * (std::f64::consts::PI * x / 1.5).sin() * (1.0 - y / 1.8)
+    })
+    .unwrap();
+    let frame = measure(&scene, &shape).unwrap();
+    let mut r = Reconstructor::new(scene.clone());
+    let problem = r.refinement_problem(&frame, &Options::default()).unwrap();
+    assert_eq!(problem.format, meshtwin::solve::PROBLEM_FORMAT);
+    assert_eq!(problem.vertex_count, scene.vertices.len());
+    for &a in &scene.anchors {
+        assert!(problem.fixed[a], "anchor {a} is fixed");
+    }
+    // Exporting leaves the reconstructor as it was: its next solve is the cold one.
+    let g = r.solve(&frame, &Options::default()).unwrap();
+    let cold = reconstruct(&scene, &frame, &Options::default()).unwrap();
+    assert!(max_distance(&g, &cold) < 1e-12);
+    assert!(g.converged);
+    // The solution's particles (vertices, then each member's interior points in edge order)
+    // lower the exported energy to what the solver reports.
+    let mut x = g.vertices.clone();
+    for m in &g.members {
+        x.extend_from_slice(&m[1..m.len() - 1]);
+    }
+    assert_eq!(x.len(), problem.particles.len());
+    let start = problem.energy_at(&problem.particles).unwrap();
+    let end = problem.energy_at(&x).unwrap();
+    let reported: f64 = g.residuals.terms.values().map(|t| t.energy).sum();
+    assert!(end < 1e-3 * start, "energy {start} -> {end}");
+    assert!(
+        (end - reported).abs() <= 1e-6 * start + 1e-3 * reported,
+        "exported energy {end} vs reported {reported}"
+    );
+    // A wrong particle count is refused, not evaluated.
+    assert!(problem.energy_at(&x[1..]).is_none());
+}

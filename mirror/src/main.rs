@@ -2,6 +2,10 @@
 
 mod cmd;
 
+/// Counts heap bytes so that `meshtwin bench` can report the peak a reconstruction uses.
+#[global_allocator]
+static ALLOC: meshtwin_bench::alloc::CountingAlloc = meshtwin_bench::alloc::CountingAlloc;
+
 use anyhow::Result;
 use clap::{Parser, Subcommand};
 
@@ -35,6 +39,9 @@ enum Command {
     Export(cmd::export::ExportArgs),
     /// Save, list and load snapshots of intermediate forms.
     Snapshot(cmd::snapshot::SnapshotArgs),
+    /// Reconstruction error against run time on the scenario files, against the rod ground
+    /// truth, beside the dynamic-relaxation baseline and scipy.
+    Bench(cmd::bench::BenchArgs),
     /// Mirror a simulated wall from studio A to studio B over Zenoh, in one process.
     #[cfg(feature = "zenoh")]
     Demo(cmd::demo::DemoArgs),
@@ -65,6 +72,7 @@ fn main() -> Result<()> {
         Command::Inverse(args) => cmd::inverse::run(args),
         Command::Export(args) => cmd::export::run(args),
         Command::Snapshot(args) => cmd::snapshot::run(args),
+        Command::Bench(args) => cmd::bench::run(args),
         #[cfg(feature = "zenoh")]
         Command::Demo(args) => cmd::demo::run(args),
         #[cfg(feature = "zenoh")]

@@ -10,11 +10,22 @@ use meshtwin_mirror::studio::{FrameSource, Sculptor, View};
 use meshtwin_mirror::view::{EntityView, Sink, Viewer};
 
 /// The `rerun` binary of rerun-sdk 0.36.3, if one is installed: `MESHTWIN_RERUN` names it,
-/// else `rerun` on the PATH.
+/// else the one `tests/validators/install.sh` installs, else `rerun` on the PATH.
 fn rerun_binary() -> Option<PathBuf> {
+    let installed = PathBuf::from(
+        std::env::var("MESHTWIN_VALIDATORS")
+            .unwrap_or_else(|_| "/var/cache/meshtwin/validators".to_string()),
+    )
+    .join("rerun/bin/rerun");
     let candidate = std::env::var_os("MESHTWIN_RERUN")
         .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from("rerun"));
+        .unwrap_or_else(|| {
+            if installed.exists() {
+                installed
+            } else {
+                PathBuf::from("rerun")
+            }
+        });
     let out = Command::new(&candidate).arg("--version").output().ok()?;
     let version = String::from_utf8_lossy(&out.stdout).to_string();
     (out.status.success() && version.contains("0.36.")).then_some(candidate)

@@ -3,6 +3,8 @@
 # ${MESHTWIN_VALIDATORS:-/var/cache/meshtwin/validators}:
 #   venv/  a Python venv with OpenCASCADE (cadquery-ocp-novtk), numpy-stl and trimesh
 #   npm/   an npm prefix with the Khronos glTF validator (gltf-validator)
+#   rerun/ a Python venv with rerun-sdk 0.36.3, whose `rerun rrd verify` checks the
+#          recordings the Rerun view writes (the viewer reads its own minor version)
 # Idempotent: a part whose marker file exists is skipped (bump the marker names when the
 # pinned versions change). Versions are pinned so that a
 # re-run installs the same readers.
@@ -13,6 +15,8 @@ PY_PACKAGES=(cadquery-ocp-novtk==8.0.1.1.0 numpy-stl==4.1.1 trimesh==5.2.0 numpy
 NPM_PACKAGES=(gltf-validator@2.0.0-dev.3.10)
 PY_MARK="$DIR/venv/.installed-v1"
 NPM_MARK="$DIR/npm/.installed-v1"
+RERUN_PACKAGES=(rerun-sdk==0.36.3)
+RERUN_MARK="$DIR/rerun/.installed-v1"
 
 mkdir -p "$DIR"
 start=$(date +%s)
@@ -39,6 +43,18 @@ else
     npm install --prefix "$DIR/npm" --no-audit --no-fund --loglevel=error "${NPM_PACKAGES[@]}"
     node -e "require('$DIR/npm/node_modules/gltf-validator'); console.log('validators: gltf-validator loads')"
     touch "$NPM_MARK"
+fi
+
+if [[ -f "$RERUN_MARK" ]]; then
+    echo "validators: rerun already installed at $DIR/rerun"
+else
+    rm -rf "$DIR/rerun"
+    python3 -m venv "$DIR/rerun"
+    "$DIR/rerun/bin/python" -m pip install --quiet --disable-pip-version-check --no-input \
+        "${RERUN_PACKAGES[@]}"
+    "$DIR/rerun/bin/rerun" analytics disable >/dev/null 2>&1 || true
+    "$DIR/rerun/bin/rerun" --version
+    touch "$RERUN_MARK"
 fi
 
 echo "validators: ready in $(( $(date +%s) - start )) s"

@@ -18,6 +18,7 @@
 
 mod dr;
 mod eval;
+pub mod export;
 mod lm;
 mod normal;
 
@@ -26,6 +27,7 @@ use std::time::Instant;
 use serde::{Deserialize, Serialize};
 
 pub(crate) use eval::{Goal, MemberFrame, Problem};
+pub use export::{ExportedGoal, ExportedMember, ExportedProblem, PROBLEM_FORMAT};
 pub(crate) use normal::NormalEquations;
 
 /// Which solver to run.

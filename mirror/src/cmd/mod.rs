@@ -1,6 +1,7 @@
 //! One module per subcommand of the `meshtwin` command.
 
 pub mod atomic;
+pub mod bench;
 #[cfg(feature = "zenoh")]
 pub mod bench_mirror;
 pub mod bridge;

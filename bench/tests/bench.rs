@@ -1,0 +1,220 @@
+//! The benchmark on a small scene against the ground truth, and scenario files refused with a
+//! clear error.
+
+use std::path::Path;
+
+use meshtwin::generate::{Grid, Sides};
+use meshtwin_bench::{BenchOptions, Scenario, SweepOptions, bench, plot};
+
+fn write_scene(dir: &Path) {
+    let mut grid = Grid::new(
+        4,
+        4,
+        0.3,
+        Sides {
+            top: true,
+            bottom: false,
+            left: true,
+            right: true,
+        },
+    );
+    grid.frame_edges_are_rigid = true;
+    let scene = grid.build().unwrap();
+    let mut f = std::fs::File::create(dir.join("small.scene.json")).unwrap();
+    scene.write(&mut f).unwrap();
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> std::path::PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+const SMALL: &str = r#"{"format":"meshtwin/scenario@1","name":"small","scene":"small.scene.json",
+ "anchor_falloff":0.3,"quick":true,
+ "shape":[{"kind":"bump","centre":[0.45,0.0,0.0],"radius":0.4,"height":0.06}]}"#;
+
+#[test]
+fn a_small_sweep_reports_every_solver_variant_and_start() {
+    let dir = tempfile::tempdir().unwrap();
+    write_scene(dir.path());
+    let path = write(dir.path(), "small.scenario.json", SMALL);
+    let scenario = Scenario::read(&path).unwrap();
+    // The shape moves free vertices, and the falloff keeps the anchors' neighbours closer.
+    let target = scenario.target(1.0);
+    let moved = |v: usize| {
+        let (p, q) = (scenario.scene.vertices[v], target[v]);
+        ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+    };
+    assert!(moved(1) > 0.02, "a free vertex moves {}", moved(1));
+    for &a in &scenario.scene.anchors {
+        assert_eq!(moved(a), 0.0, "anchor {a} stays");
+    }
+    let mut opts = BenchOptions::new(true);
+    opts.sweep = SweepOptions {
+        fast_budgets: vec![1, 200],
+        dr_budgets: vec![100, 200_000],
+        repeat_seconds: 0.0,
+        max_repeats: 1,
+    };
+    let mut lines = Vec::new();
+    let report = bench(&[scenario], &opts, |l| lines.push(l.to_string())).unwrap();
+    assert!(lines.iter().any(|l| l.contains("ground truth")));
+    let s = &report.scenarios[0];
+    assert!(s.truth_converged);
+    assert!(s.baselines.floor_mm.is_finite() && s.baselines.floor_mm >= 0.0);
+    // Two solvers x two variants x two starts x two budgets.
+    assert_eq!(report.runs.len(), 16);
+    for r in &report.runs {
+        assert!(r.seconds.is_finite() && r.seconds > 0.0, "{r:?}");
+        assert!(r.rms_mm.is_finite() && r.max_mm >= r.rms_mm, "{r:?}");
+        assert_eq!(r.floor_mm, s.baselines.floor_mm);
+    }
+    let get = |solver: &str, variant: &str, start: &str, budget: usize| {
+        report
+            .runs
+            .iter()
+            .find(|r| {
+                r.solver == solver
+                    && r.variant == variant
+                    && r.start == start
+                    && r.budget == Some(budget)
+            })
+            .unwrap()
+    };
+    // Converged, both solvers reach the same equilibrium, so the same error.
+    let (fast, dr) = (
+        get("fast", "full", "cold", 200),
+        get("dr", "full", "cold", 200_000),
+    );
+    assert!(fast.converged);
+    assert!((fast.rms_mm - dr.rms_mm).abs() < 0.5, "{fast:?} {dr:?}");
+    // The reference errors are measured (what they say of the model is the report's to
+    // show: docs/bench.md), and small budgets are reported as not converged.
+    for v in [s.baselines.model_rms_mm, s.baselines.start_rms_mm] {
+        assert!(v.is_finite() && v > 0.0, "{:?}", s.baselines);
+    }
+    assert!(!get("dr", "full", "cold", 100).converged);
+    assert!(!get("fast", "full", "cold", 1).converged);
+    // Both solvers reach the common error, so the speed-up is defined.
+    let eq = s.fast_vs_dr.expect("an equal-error level both reach");
+    assert!(eq.ratio.is_finite() && eq.ratio > 0.0);
+    let svg = plot::svg(&report).unwrap();
+    assert!(svg.starts_with("<svg") && svg.contains("small"));
+    let table = report.table();
+    assert!(table.contains("| small | fast | full | cold |"));
+    let json = serde_json::to_value(&report).unwrap();
+    for key in [
+        "scenario", "solver", "variant", "start", "budget", "seconds", "rms_mm", "max_mm",
+        "floor_mm",
+    ] {
+        assert!(json["runs"][0].get(key).is_some(), "run field {key}");
+    }
+    assert!(json["machine"]["cpu"].is_string());
+}
+
+#[test]
+fn malformed_scenarios_are_refused_naming_the_file_and_fault() {
+    let dir = tempfile::tempdir().unwrap();
+    write_scene(dir.path());
+    let cases = [
+        (SMALL.replace("scenario@1", "scenario@9"), "format tag"),
+        (
+            SMALL.replace("\"radius\":0.4", "\"radius\":-1"),
+            "shape term 0",
+        ),
+        (
+            SMALL.replace("small.scene.json", "missing.scene.json"),
+            "missing.scene.json",
+        ),
+        (
+            SMALL.replace("\"quick\":true", "\"quick\":true,\"extra\":1"),
+            "extra",
+        ),
+        (
+            SMALL.replace("\"anchor_falloff\":0.3", "\"anchor_falloff\":-2"),
+            "anchor_falloff",
+        ),
+        (SMALL.replace("bump", "blob"), "blob"),
+        ("{\"format\":\"meshtwin/scenario@1\"".to_string(), "EOF"),
+    ];
+    for (i, (text, needle)) in cases.iter().enumerate() {
+        let path = write(dir.path(), &format!("bad{i}.scenario.json"), text);
+        let err = Scenario::read(&path).unwrap_err().to_string();
+        assert!(err.contains(needle), "case {i}: {err}");
+        assert!(
+            err.contains(&format!("bad{i}.scenario.json")) || err.contains("missing.scene.json"),
+            "case {i} names the file: {err}"
+        );
+    }
+    let empty = tempfile::tempdir().unwrap();
+    assert!(Scenario::read_dir(empty.path()).is_err());
+}
+
+/// The peer's Python: `MESHTWIN_PEER_PYTHON`, else the virtual environment `install.sh` makes.
+fn peer_python() -> Option<std::path::PathBuf> {
+    let p = std::env::var_os("MESHTWIN_PEER_PYTHON")
+        .map(std::path::PathBuf::from)
+        .unwrap_or_else(|| "/var/cache/meshtwin/peer-venv/bin/python".into());
+    p.exists().then_some(p)
+}
+
+#[test]
+fn the_peer_evaluates_the_exported_problem_as_the_library_does() {
+    let Some(python) = peer_python() else {
+        eprintln!("no peer virtual environment (bench/peer/install.sh): skipped");
+        return;
+    };
+    use meshtwin::measure::{displaced, measure};
+    use meshtwin::{Options, Reconstructor};
+    let scene = meshtwin::generate::wall();
+    let shape = displaced(&scene, |[x, y, _]| {
+        0.1 * (std::f64::consts::PI * x / 1.5).sin() * (1.0 - y / 1.8)
+    })
+    .unwrap();
+    // Quantised-like readings: the measured shape, bands rounded to 2 mm, so that the
+    // start is not already the minimum.
+    let mut frame = measure(&scene, &shape).unwrap();
+    for r in frame.edges.iter_mut().flatten() {
+        if let meshtwin::Reading::Bands { outer, inner } = r {
+            for v in outer.iter_mut().chain(inner.iter_mut().flatten()) {
+                *v = (*v / 0.002).round() * 0.002;
+            }
+        }
+    }
+    let problem = Reconstructor::new(scene.clone())
+        .refinement_problem(&frame, &Options::default())
+        .unwrap();
+    let dir = tempfile::tempdir().unwrap();
+    let input = dir.path().join("p.json");
+    let output = dir.path().join("r.json");
+    std::fs::write(&input, serde_json::to_string(&problem).unwrap()).unwrap();
+    let script = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("peer/least_squares.py");
+    let status = std::process::Command::new(python)
+        .arg(script)
+        .arg(&input)
+        .arg(&output)
+        .args(["--budgets", "3", "--time-limit", "20"])
+        .stdout(std::process::Stdio::null())
+        .status()
+        .unwrap();
+    assert!(status.success());
+    let doc: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&output).unwrap()).unwrap();
+    assert_eq!(doc["format"], "meshtwin/peer-result@1");
+    let peer_start = doc["problem"]["start_cost"].as_f64().unwrap();
+    let ours = problem.energy_at(&problem.particles).unwrap();
+    assert!(ours > 0.0);
+    assert!(
+        (peer_start - ours).abs() <= 1e-9 * ours,
+        "the peer's start cost {peer_start} is not the library's energy {ours}"
+    );
+    // Its budgeted run lowers the energy.
+    let run = doc["runs"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .find(|r| r["budget"] == 3)
+        .unwrap();
+    assert!(run["cost"].as_f64().unwrap() < ours, "{run}");
+}

@@ -1,0 +1,105 @@
+//! `meshtwin bench`: reconstruction error against run time on the scenario files, against the
+//! rod ground truth, beside the baseline and the scipy peer.
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use clap::Args;
+use meshtwin_bench::{BenchOptions, PeerSetup, Scenario, bench, peer, plot};
+
+use super::atomic::write_atomic;
+
+/// Arguments of `meshtwin bench`.
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// The quick sweep (the scenarios marked quick, fewer budgets): under a minute.
+    #[arg(long)]
+    quick: bool,
+    /// Where to write the report (JSON).
+    #[arg(long)]
+    json: Option<PathBuf>,
+    /// Where to write the plot of error against time (SVG).
+    #[arg(long)]
+    plot: Option<PathBuf>,
+    /// The directory of `*.scenario.json` files.
+    #[arg(long, default_value_os_t = default_scenes())]
+    scenes: PathBuf,
+    /// Only these scenarios (by name, comma separated).
+    #[arg(long, value_delimiter = ',')]
+    only: Vec<String>,
+    /// Leave out the scipy peer (otherwise `bench/peer/install.sh` sets up its virtual
+    /// environment on the first run).
+    #[arg(long)]
+    no_peer: bool,
+    /// The peer's Python, instead of installing its virtual environment.
+    #[arg(long)]
+    python: Option<PathBuf>,
+    /// Seconds after which a peer run stops (4 s with --quick).
+    #[arg(long, default_value_t = 300.0)]
+    peer_time_limit: f64,
+}
+
+fn default_scenes() -> PathBuf {
+    PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../examples/scenes")
+}
+
+/// Runs the subcommand.
+pub fn run(args: &BenchArgs) -> Result<()> {
+    if cfg!(debug_assertions) {
+        eprintln!(
+            "note: this is a debug build; timings are for `cargo run --release -p meshtwin-mirror -- bench`"
+        );
+    }
+    let mut scenarios = Scenario::read_dir(&args.scenes)?;
+    if !args.only.is_empty() {
+        for name in &args.only {
+            if !scenarios.iter().any(|s| &s.name == name) {
+                bail!(
+                    "--only: no scenario named {name:?} in {}",
+                    args.scenes.display()
+                );
+            }
+        }
+        scenarios.retain(|s| args.only.contains(&s.name));
+    }
+    let mut opts = BenchOptions::new(args.quick);
+    if !args.no_peer {
+        let dir = peer::default_dir();
+        let python = match &args.python {
+            Some(p) => p.clone(),
+            None => peer::install(&dir).context("installing the scipy peer (or pass --no-peer)")?,
+        };
+        let budgets = if args.quick {
+            vec![5]
+        } else {
+            vec![2, 5, 10, 20, 50, 100]
+        };
+        opts.peer = Some(PeerSetup {
+            python,
+            dir,
+            budgets,
+            time_limit: if args.quick {
+                4.0
+            } else {
+                args.peer_time_limit
+            },
+        });
+    }
+    let report = bench(&scenarios, &opts, |line| eprintln!("{line}"))?;
+    print!("{}", report.table());
+    if let Some(path) = &args.json {
+        write_atomic(path, |w| {
+            serde_json::to_writer_pretty(&mut *w, &report)?;
+            writeln!(w)?;
+            Ok(())
+        })?;
+    }
+    if let Some(path) = &args.plot {
+        let svg = plot::svg(&report)?;
+        write_atomic(path, |w| {
+            w.write_all(svg.as_bytes())?;
+            Ok(())
+        })?;
+    }
+    Ok(())
+}
