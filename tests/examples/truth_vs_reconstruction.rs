@@ -15,10 +15,7 @@ use std::time::Instant;
 
 use meshtwin::generate::wall;
 use meshtwin::{Frame, Geometry, Options, Reading, Solver, reconstruct};
-use meshtwin_truth::{
-    LadderNoise, PhysicsOptions, TruthModule, TruthScene, read_sensors, settings_for_shape,
-    simulate,
-};
+use meshtwin_truth::{LadderNoise, PhysicsOptions, read_sensors, settings_for_shape, simulate};
 
 fn rms_max(a: &[[f64; 3]], b: &[[f64; 3]]) -> (f64, f64) {
     let d: Vec<f64> = a
@@ -34,22 +31,7 @@ fn rms_max(a: &[[f64; 3]], b: &[[f64; 3]]) -> (f64, f64) {
 
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     let scene = wall();
-    let p = &scene.module;
-    let truth_scene = TruthScene {
-        vertices: scene.vertices.clone(),
-        edges: scene.topology().edge_vertices(),
-        faces: scene.topology().faces().to_vec(),
-        anchors: scene.anchors.clone(),
-        module: TruthModule {
-            vertex_radius: p.vertex_radius,
-            guide_length: p.guide_length,
-            band_spacing: p.band_spacing,
-            min_length: p.min_length,
-            max_length: p.max_length,
-            ..TruthModule::default()
-        },
-        normals: None,
-    };
+    let truth_scene = meshtwin_bench::truth::truth_scene(&scene);
     let (w, top) = (1.5, 1.8);
     let target: Vec<[f64; 3]> = scene
         .vertices
