@@ -83,7 +83,9 @@ pub struct GroundTruth {
 /// of the shape earlier (about 7 mm of travel on a 15 cm bulge).
 pub const WARM_PROGRESS: f64 = 0.95;
 
-fn frame_of(readings: &[ModuleReading], exact: bool, t: f64) -> Frame {
+/// A frame of sensor readings at time `t`: the set extensions themselves when `exact`, else
+/// what the ladders decoded (a module with a band that decoded nothing gives no reading).
+pub fn frame_of(readings: &[ModuleReading], exact: bool, t: f64) -> Frame {
     let edges = readings
         .iter()
         .map(|m| {

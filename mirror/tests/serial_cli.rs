@@ -10,6 +10,22 @@ fn meshtwin() -> Command {
     Command::new(env!("CARGO_BIN_EXE_meshtwin"))
 }
 
+/// The frames `meshtwin replay --fast` prints from a recording, one JSON line each.
+fn replay_lines(record: &Path) -> Vec<String> {
+    let replay = meshtwin()
+        .arg("replay")
+        .arg("--fast")
+        .arg(record)
+        .output()
+        .unwrap();
+    assert!(replay.status.success());
+    String::from_utf8(replay.stdout)
+        .unwrap()
+        .lines()
+        .map(str::to_string)
+        .collect()
+}
+
 #[test]
 fn bridge_reads_the_simulated_wall_through_its_pseudo_terminal() {
     let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/scenes/wall.scene.json");
@@ -46,17 +62,7 @@ fn bridge_reads_the_simulated_wall_through_its_pseudo_terminal() {
     assert!(status.contains("54 modules enumerated"), "{status}");
     assert!(!status.contains("mismatch"), "{status}");
 
-    let replay = meshtwin()
-        .arg("replay")
-        .arg("--fast")
-        .arg(&record)
-        .output()
-        .unwrap();
-    assert!(replay.status.success());
-    let lines: Vec<&str> = std::str::from_utf8(&replay.stdout)
-        .unwrap()
-        .lines()
-        .collect();
+    let lines = replay_lines(&record);
     assert_eq!(lines.len(), 10);
     let last = meshtwin::Frame::read(lines[9].as_bytes()).unwrap();
     assert_eq!(last.seq, Some(9));
@@ -67,7 +73,7 @@ fn bridge_reads_the_simulated_wall_through_its_pseudo_terminal() {
 
     // A recorded frame reconstructs.
     let frame = dir.path().join("last.frame.json");
-    std::fs::write(&frame, lines[9]).unwrap();
+    std::fs::write(&frame, &lines[9]).unwrap();
     let geometry = dir.path().join("last.geometry.json");
     let r = meshtwin()
         .arg("reconstruct")
@@ -179,17 +185,7 @@ fn bridge_detects_and_rides_out_faults_injected_by_simulate() {
     assert!(status.contains("wrong cabling at module"), "{status}");
     assert!(count(&status, "missing") > 0, "{status}");
     // The recording holds every frame, and frames are complete again at the end.
-    let replay = meshtwin()
-        .arg("replay")
-        .arg("--fast")
-        .arg(&record)
-        .output()
-        .unwrap();
-    assert!(replay.status.success());
-    let lines: Vec<&str> = std::str::from_utf8(&replay.stdout)
-        .unwrap()
-        .lines()
-        .collect();
+    let lines = replay_lines(&record);
     assert_eq!(lines.len() as u64, frames);
     let complete = lines[lines.len() - 20..]
         .iter()

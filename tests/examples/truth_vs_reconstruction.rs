@@ -14,7 +14,8 @@ use std::f64::consts::{FRAC_PI_2, PI};
 use std::time::Instant;
 
 use meshtwin::generate::wall;
-use meshtwin::{Frame, Geometry, Options, Reading, Solver, reconstruct};
+use meshtwin::{Frame, Geometry, Options, Solver, reconstruct};
+use meshtwin_bench::truth::frame_of;
 use meshtwin_truth::{LadderNoise, PhysicsOptions, read_sensors, settings_for_shape, simulate};
 
 fn rms_max(a: &[[f64; 3]], b: &[[f64; 3]]) -> (f64, f64) {
@@ -57,27 +58,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let truth_vertices: Vec<[f64; 3]> = truth.vertices.iter().map(|v| v.centre).collect();
     let frame_of = |noise: Option<LadderNoise>| -> Result<Frame, Box<dyn std::error::Error>> {
         let readings = read_sensors(&settings, &noise.unwrap_or_default(), 7)?;
-        let edges = readings
-            .iter()
-            .map(|m| {
-                let v: Option<Vec<f64>> = m
-                    .bands
-                    .iter()
-                    .map(|b| {
-                        if noise.is_none() {
-                            Some(b.extension)
-                        } else {
-                            b.decoded
-                        }
-                    })
-                    .collect();
-                v.map(|v| Reading::Bands {
-                    outer: [v[0], v[2]],
-                    inner: Some([v[1], v[3]]),
-                })
-            })
-            .collect();
-        Ok(Frame::new(0.0, edges))
+        Ok(frame_of(&readings, noise.is_none(), 0.0))
     };
     let exact = frame_of(None)?;
     let quantised = frame_of(Some(LadderNoise::default()))?;
