@@ -9,10 +9,10 @@ use meshtwin_firmware::host::{
     Enumerator, Event, MeshMap, RequestError, Requester, RequesterConfig,
 };
 use meshtwin_firmware::packet::{
-    Hops, Lengths, Message, NeighbourTable, Query, Record, RecordData, sweep_flags,
+    Hops, Lengths, Message, NeighbourTable, Query, Record, RecordData, Targets, sweep_flags,
 };
 
-use crate::link::Link;
+use crate::link::{Link, LinkEvent};
 use crate::reading::{reading_from_lengths, reversed_reading};
 
 /// What can stop the bridge.
@@ -103,6 +103,14 @@ pub struct Stats {
     /// Cabling changes detected and taken into the map (a cable swapped, a module unplugged
     /// or plugged in): each one a new map from two agreeing neighbours sweeps.
     pub topology_changes: u64,
+    /// Times the port vanished (a relay reset re-enumerating on USB), for a link that can
+    /// open it again ([`crate::ReopeningLink`]).
+    pub port_losses: u64,
+    /// Times the port was opened again.
+    pub port_reopens: u64,
+    /// Frames held back to the pace of the last nearly complete sweep (more than half of
+    /// their modules missing, after a relay reset or with the mesh cut off).
+    pub paced_frames: u64,
 }
 
 impl std::fmt::Display for Stats {
@@ -110,7 +118,8 @@ impl std::fmt::Display for Stats {
         write!(
             f,
             "frames {}, missing {}, incomplete sweeps {}, timed-out sweeps {}, CRC/format errors {}, \
-             timeouts {}, failed commands {}, stray {}, relay resets {}, topology changes {}, checks {}",
+             timeouts {}, failed commands {}, stray {}, relay resets {}, topology changes {}, checks {}, \
+             port losses {}, reopens {}, paced {}",
             self.frames,
             self.missing_readings,
             self.incomplete_sweeps,
@@ -121,7 +130,10 @@ impl std::fmt::Display for Stats {
             self.stray_frames,
             self.relay_resets,
             self.topology_changes,
-            self.health_checks
+            self.health_checks,
+            self.port_losses,
+            self.port_reopens,
+            self.paced_frames
         )
     }
 }
@@ -152,6 +164,9 @@ pub enum Notice {
         /// Modules in the new map.
         modules: usize,
     },
+    /// The link's port vanished or came back ([`crate::ReopeningLink`]); a check of the
+    /// relay follows a reopen at once.
+    Port(LinkEvent),
 }
 
 impl std::fmt::Display for Notice {
@@ -181,6 +196,7 @@ impl std::fmt::Display for Notice {
                 }
                 Ok(())
             }
+            Notice::Port(e) => write!(f, "{e}"),
         }
     }
 }
@@ -218,6 +234,7 @@ pub struct Bridge<L: Link> {
     candidate: Option<Vec<Cable>>,
     last_missing: usize,
     notices: Vec<Notice>,
+    pace_us: Option<u64>,
 }
 
 impl<L: Link> Bridge<L> {
@@ -241,6 +258,7 @@ impl<L: Link> Bridge<L> {
             candidate: None,
             last_missing: 0,
             notices: Vec::new(),
+            pace_us: None,
         };
         let mut relay = None;
         for _ in 0..config.connect_attempts.max(1) {
@@ -488,6 +506,19 @@ impl<L: Link> Bridge<L> {
         let mut buf = [0u8; 4096];
         let n = self.link.read_timeout(&mut buf, wait)?;
         let now = self.now_us();
+        for e in self.link.take_events() {
+            match e {
+                LinkEvent::Lost { .. } => self.stats.port_losses += 1,
+                LinkEvent::Reopened { .. } => {
+                    self.stats.port_reopens += 1;
+                    // Whatever came back may be a relay that restarted: check it now.
+                    if self.config.check_interval_us.is_some() {
+                        self.next_check_us = now;
+                    }
+                }
+            }
+            self.notices.push(Notice::Port(e));
+        }
         for &byte in &buf[..n] {
             if let Some(ev) = self.requester.receive_byte(byte, now) {
                 self.note(ev);
@@ -514,6 +545,25 @@ impl<L: Link> Bridge<L> {
             _ => {}
         }
         self.events.push_back(ev);
+    }
+
+    /// Sends target band extensions to the actuated module `id` (along its route in the map)
+    /// and waits for its answer: `Ok(Ok(()))` when it acknowledged, `Ok(Err(why))` when it
+    /// refused (not actuated, a bad target), timed out or is not in the map.
+    pub fn set_targets(
+        &mut self,
+        id: u64,
+        targets: Targets,
+    ) -> Result<Result<(), String>, BridgeError> {
+        let Some(route) = self.map.modules.get(&id).map(|m| m.route.clone()) else {
+            return Ok(Err(format!("module {id:#018x} is not in the map")));
+        };
+        Ok(match self.request(&route, Message::SetTargets(targets))? {
+            Some(Message::Ack { id: from, .. }) if from == id => Ok(()),
+            Some(Message::Nack { code, .. }) => Err(format!("module {id:#018x} refused: {code:?}")),
+            Some(other) => Err(format!("module {id:#018x} answered {other:?}")),
+            None => Err(format!("module {id:#018x} did not answer")),
+        })
     }
 
     /// Sends one command and waits for its reply (`None` after all retries).
@@ -568,6 +618,7 @@ impl<L: Link> Bridge<L> {
         }
         self.events.clear();
         let t = self.start.elapsed().as_secs_f64();
+        let started_us = self.now_us();
         let sweep = self.requester.sweep(
             Query::Lengths,
             self.budget_us(),
@@ -611,6 +662,24 @@ impl<L: Link> Bridge<L> {
             })
             .collect();
         let missing = edges.iter().filter(|e| e.is_none()).count();
+        // A relay that forgot its mesh (just reset) or a mesh cut off answers sweeps almost
+        // at once: hold such frames to the pace of the last sweep that came nearly whole
+        // rather than flood the caller with empty frames.
+        let took_us = self.now_us().saturating_sub(started_us);
+        if missing * 4 <= order.len() && !timed_out {
+            self.pace_us = Some(took_us);
+        } else if missing * 2 > order.len()
+            && let Some(pace) = self.pace_us
+            && took_us < pace
+        {
+            self.stats.paced_frames += 1;
+            let until = started_us + pace;
+            while self.now_us() < until {
+                let left = until.saturating_sub(self.now_us());
+                self.pump(Duration::from_micros(left))?;
+                self.events.clear();
+            }
+        }
         let jump = missing >= self.last_missing + (order.len() / 4).max(2);
         if self.config.check_interval_us.is_some() && (timed_out || jump) {
             self.next_check_us = self.next_check_us.min(self.last_check_us + CHECK_SOON_US);

@@ -18,17 +18,17 @@ pub mod simulate;
 pub use driver::{
     Bridge, BridgeConfig, BridgeError, CHECK_SOON_US, Cable, Notice, Stats, SweepFrame,
 };
-pub use link::{Link, PipeEnd, SerialLink, pipe};
+pub use link::{Link, LinkEvent, PipeEnd, ReopenPolicy, ReopeningLink, SerialLink, pipe};
 pub use matching::{
     Assignment, MatchOptions, Mismatch, TopologyMatch, check_cabling, check_cabling_with_ids,
     check_id_map, match_topology,
 };
 /// The enumerated mesh (the firmware crate's host-side map), re-exported for callers.
 pub use meshtwin_firmware::host::MeshMap;
-pub use reading::{reading_from_lengths, reversed_reading};
+pub use reading::{reading_from_lengths, reversed_reading, targets_from_reading};
 pub use record::{RecordError, Recorder, Recording, read_recording};
 pub use scene_mesh::{map_of_mesh, mesh_of_scene};
 pub use simulate::{
     Fault, SimRelay, SimRelayError, SimRelayReport, SourceFactory, start_sim_on_link,
-    start_sim_relay, start_sim_relay_with_source, start_sim_with_source,
+    start_sim_relay, start_sim_relay_at, start_sim_relay_with_source, start_sim_with_source,
 };

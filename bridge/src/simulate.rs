@@ -7,6 +7,8 @@
 //! (as long as the machine keeps up; [`SimRelayReport::max_lag_us`] says how far it fell
 //! behind).
 
+use std::io;
+use std::path::{Path, PathBuf};
 use std::sync::mpsc::{Receiver, Sender, TryRecvError, channel};
 use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
@@ -34,6 +36,14 @@ pub enum SimRelayError {
     /// The pseudo-terminal could not be made.
     #[error("pseudo-terminal: {0}")]
     Pty(#[from] serialport::Error),
+    /// The device path could not be made to point at the pseudo-terminal.
+    #[error("device path {path}: {error}")]
+    Device {
+        /// The path asked for.
+        path: PathBuf,
+        /// What went wrong.
+        error: String,
+    },
 }
 
 /// A disturbance of the running mesh ([`SimRelay::inject`], [`SimRelay::schedule`]).
@@ -74,6 +84,14 @@ pub enum Fault {
         a: (usize, u8),
         /// The other port.
         b: (usize, u8),
+    },
+    /// The relay resets as a real one does on USB: it restarts, its serial device vanishes
+    /// (the pseudo-terminal hangs up and the device path is removed) and, `gone` later, a new
+    /// pseudo-terminal appears behind the same device path ([`start_sim_relay_at`]). Without
+    /// a device path only the restart happens.
+    Reenumerate {
+        /// How long the device is away.
+        gone: Duration,
     },
 }
 
@@ -120,6 +138,8 @@ pub struct SimRelayReport {
     pub unplugs: u64,
     /// Faults refused (a module or port that does not exist).
     pub refused: u64,
+    /// Times the relay's serial device vanished and came back ([`Fault::Reenumerate`]).
+    pub reenumerations: u64,
 }
 
 /// A running simulated relay.
@@ -132,7 +152,8 @@ pub struct SimRelay {
 }
 
 impl SimRelay {
-    /// The slave path to open, e.g. `/dev/pts/7` (`None` for [`start_sim_on_link`]).
+    /// The path to open: the pseudo-terminal's slave, e.g. `/dev/pts/7`, or the device path of
+    /// [`start_sim_relay_at`] (`None` for [`start_sim_on_link`]).
     pub fn path(&self) -> Option<&str> {
         self.path.as_deref()
     }
@@ -219,6 +240,138 @@ pub fn start_sim_relay_with_source(
     Ok(r)
 }
 
+/// As [`start_sim_relay_with_source`], with the pseudo-terminal behind `device`, a symbolic
+/// link the simulation owns (as udev's `/dev/serial/by-id/...` names a USB device whatever
+/// `/dev/ttyACMn` it got): open `device`. On [`Fault::Reenumerate`] the pty hangs up, the link
+/// goes, and a new pty appears behind it. `device` must not exist, or be a symbolic link
+/// (a stale one from an earlier run is replaced); it is removed when the simulation stops.
+pub fn start_sim_relay_at(
+    topology: Topology,
+    config: SimConfig,
+    device: &Path,
+    make_source: Option<SourceFactory>,
+) -> Result<SimRelay, SimRelayError> {
+    topology.validate()?;
+    let usb = PtyDevice::plug(device.to_path_buf())?;
+    let mut r = spawn(topology, config, usb, make_source)?;
+    r.path = Some(device.to_string_lossy().into_owned());
+    Ok(r)
+}
+
+/// The relay's side of the computer link, as the shuttle sees it: bytes, and for a device
+/// that can vanish, unplugging and plugging back.
+trait UsbEnd: Link {
+    /// The device goes away (false: this end cannot).
+    fn unplug(&mut self) -> bool {
+        false
+    }
+    /// The device comes back.
+    fn replug(&mut self) -> io::Result<()> {
+        Ok(())
+    }
+    /// The simulation stops.
+    fn close(&mut self) {}
+}
+
+/// Any link, which cannot vanish.
+struct Fixed<L>(L);
+
+impl<L: Link> Link for Fixed<L> {
+    fn read_timeout(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
+        self.0.read_timeout(buf, timeout)
+    }
+    fn write_all_bytes(&mut self, bytes: &[u8]) -> io::Result<()> {
+        self.0.write_all_bytes(bytes)
+    }
+}
+
+impl<L: Link> UsbEnd for Fixed<L> {}
+
+/// A pseudo-terminal behind a device path that the simulation points at it.
+struct PtyDevice {
+    device: PathBuf,
+    master: Option<SerialLink>,
+    // Held open so that the pty does not hang up between the bridge's opens.
+    slave: Option<TTYPort>,
+}
+
+impl PtyDevice {
+    fn plug(device: PathBuf) -> Result<Self, SimRelayError> {
+        match std::fs::symlink_metadata(&device) {
+            Ok(m) if !m.file_type().is_symlink() => {
+                return Err(SimRelayError::Device {
+                    path: device,
+                    error: "exists and is not a symbolic link; not replacing it".into(),
+                });
+            }
+            _ => {}
+        }
+        let mut d = PtyDevice {
+            device,
+            master: None,
+            slave: None,
+        };
+        d.replug().map_err(|e| SimRelayError::Device {
+            path: d.device.clone(),
+            error: e.to_string(),
+        })?;
+        Ok(d)
+    }
+
+    fn remove_link(&self) {
+        if std::fs::symlink_metadata(&self.device).is_ok_and(|m| m.file_type().is_symlink()) {
+            let _ = std::fs::remove_file(&self.device);
+        }
+    }
+}
+
+impl Link for PtyDevice {
+    fn read_timeout(&mut self, buf: &mut [u8], timeout: Duration) -> io::Result<usize> {
+        match self.master.as_mut() {
+            Some(m) => m.read_timeout(buf, timeout),
+            None => {
+                std::thread::sleep(timeout);
+                Ok(0)
+            }
+        }
+    }
+    fn write_all_bytes(&mut self, bytes: &[u8]) -> io::Result<()> {
+        match self.master.as_mut() {
+            Some(m) => m.write_all_bytes(bytes),
+            None => Ok(()),
+        }
+    }
+}
+
+impl UsbEnd for PtyDevice {
+    fn unplug(&mut self) -> bool {
+        self.master = None;
+        self.slave = None;
+        self.remove_link();
+        true
+    }
+
+    fn replug(&mut self) -> io::Result<()> {
+        let (master, slave) = TTYPort::pair().map_err(io::Error::other)?;
+        let target = serialport::SerialPort::name(&slave)
+            .ok_or_else(|| io::Error::other("the new pseudo-terminal has no name"))?;
+        // Point the device path at it in one step: a link beside it, renamed over it.
+        let mut tmp = self.device.clone().into_os_string();
+        tmp.push(".new");
+        let tmp = PathBuf::from(tmp);
+        let _ = std::fs::remove_file(&tmp);
+        std::os::unix::fs::symlink(&target, &tmp)?;
+        std::fs::rename(&tmp, &self.device)?;
+        self.master = Some(SerialLink::from_port(Box::new(master)));
+        self.slave = Some(slave);
+        Ok(())
+    }
+
+    fn close(&mut self) {
+        self.unplug();
+    }
+}
+
 /// Starts `topology` under `config` in a thread whose relay's USB link is `link` (for
 /// example one end of [`crate::link::pipe`]).
 pub fn start_sim_on_link(
@@ -241,6 +394,15 @@ pub fn start_sim_with_source(
     make_source: Option<SourceFactory>,
 ) -> Result<SimRelay, SimRelayError> {
     topology.validate()?;
+    spawn(topology, config, Fixed(link), make_source)
+}
+
+fn spawn(
+    topology: Topology,
+    config: SimConfig,
+    usb: impl UsbEnd + Send + 'static,
+    make_source: Option<SourceFactory>,
+) -> Result<SimRelay, SimRelayError> {
     let (control, commands) = channel();
     let seed = config.seed;
     let thread = std::thread::Builder::new()
@@ -252,7 +414,7 @@ pub fn start_sim_with_source(
                     if let Some(make) = make_source {
                         sim.set_band_source(make());
                     }
-                    shuttle(sim, link, commands, seed)
+                    shuttle(sim, usb, commands, seed)
                 }
                 Err(_) => SimRelayReport::default(),
             }
@@ -267,8 +429,19 @@ pub fn start_sim_with_source(
 }
 
 fn shuttle(
+    sim: MeshSim,
+    mut link: impl UsbEnd,
+    commands: Receiver<Command>,
+    seed: u64,
+) -> SimRelayReport {
+    let report = run_shuttle(sim, &mut link, commands, seed);
+    link.close();
+    report
+}
+
+fn run_shuttle(
     mut sim: MeshSim,
-    mut link: impl Link,
+    link: &mut impl UsbEnd,
     commands: Receiver<Command>,
     seed: u64,
 ) -> SimRelayReport {
@@ -281,9 +454,14 @@ fn shuttle(
     let start = Instant::now();
     let mut buf = [0u8; 4096];
     let mut plan: Vec<(u64, Fault)> = Vec::new();
+    // When an unplugged device comes back (simulated clock, microseconds).
+    let mut back_at: Option<u64> = None;
     loop {
         loop {
             match commands.try_recv() {
+                Ok(Command::Inject(Fault::Reenumerate { gone })) => {
+                    reenumerate(&mut sim, link, gone, &mut report, &mut back_at)
+                }
                 Ok(Command::Inject(f)) => apply(&mut sim, f, &mut usb, &mut report),
                 Ok(Command::Schedule(at, f)) => {
                     plan.push((SETTLE_US + at, f));
@@ -312,7 +490,19 @@ fn shuttle(
         }
         while plan.first().is_some_and(|(t, _)| *t <= sim.now_us()) {
             let (_, f) = plan.remove(0);
-            apply(&mut sim, f, &mut usb, &mut report);
+            match f {
+                Fault::Reenumerate { gone } => {
+                    reenumerate(&mut sim, link, gone, &mut report, &mut back_at)
+                }
+                f => apply(&mut sim, f, &mut usb, &mut report),
+            }
+        }
+        if back_at.is_some_and(|t| t <= sim.now_us()) {
+            back_at = None;
+            match link.replug() {
+                Ok(()) => tracing::info!("simulated mesh: the relay is back on USB"),
+                Err(e) => tracing::warn!("simulated mesh: the relay could not come back: {e}"),
+            }
         }
         match link.read_timeout(&mut buf, STEP) {
             Ok(n) => {
@@ -349,6 +539,27 @@ fn shuttle(
         if let Err(e) = link.write_all_bytes(&out) {
             tracing::debug!("simulated relay: write toward the computer failed: {e}");
         }
+    }
+}
+
+/// A relay reset on USB ([`Fault::Reenumerate`]).
+fn reenumerate(
+    sim: &mut MeshSim,
+    link: &mut impl UsbEnd,
+    gone: Duration,
+    report: &mut SimRelayReport,
+    back_at: &mut Option<u64>,
+) {
+    let relay = sim.topology().relay;
+    if sim.restart_module(relay) {
+        report.restarts += 1;
+    }
+    if link.unplug() {
+        report.reenumerations += 1;
+        *back_at = Some(sim.now_us() + gone.as_micros() as u64);
+        tracing::info!("simulated mesh: the relay restarted and left USB");
+    } else {
+        tracing::info!("simulated mesh: the relay restarted (its link cannot vanish)");
     }
 }
 

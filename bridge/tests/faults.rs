@@ -12,8 +12,9 @@ use std::time::Duration;
 use meshtwin::generate::{Grid, Sides};
 use meshtwin::{Reading, Scene, Sensors};
 use meshtwin_bridge::{
-    Bridge, BridgeConfig, Fault, MatchOptions, Mismatch, Notice, PipeEnd, SimRelay, SourceFactory,
-    SweepFrame, check_cabling, match_topology, mesh_of_scene, pipe, start_sim_with_source,
+    Bridge, BridgeConfig, Fault, Link, LinkEvent, MatchOptions, Mismatch, Notice, PipeEnd,
+    ReopenPolicy, ReopeningLink, SerialLink, SimRelay, SourceFactory, SweepFrame, check_cabling,
+    match_topology, mesh_of_scene, pipe, start_sim_relay_at, start_sim_with_source,
 };
 use meshtwin_meshsim::{SimConfig, Topology};
 
@@ -91,13 +92,13 @@ fn start(t: &Topology) -> (SimRelay, Bridge<PipeEnd>) {
 /// Frames until `done` holds for one (giving up after `limit_s` seconds of wall time: the
 /// mesh's hellos and the health checks run on the clock, not per frame), each checked to be
 /// one moment and one sweep; returns them.
-fn frames_until(
-    b: &mut Bridge<PipeEnd>,
+fn frames_until<L: Link>(
+    b: &mut Bridge<L>,
     order: &[u64],
     reversed: &[bool],
     limit_s: u64,
     sweeps: &mut BTreeSet<u16>,
-    mut done: impl FnMut(&SweepFrame, &Bridge<PipeEnd>) -> bool,
+    mut done: impl FnMut(&SweepFrame, &Bridge<L>) -> bool,
 ) -> Vec<SweepFrame> {
     let mut out = Vec::new();
     let until = std::time::Instant::now() + Duration::from_secs(limit_s);
@@ -274,4 +275,110 @@ fn a_scheduled_fault_plan_runs_on_the_simulated_clock() {
     );
     let report = sim.stop();
     assert_eq!((report.unplugs, report.refused), (1, 1));
+}
+
+#[test]
+fn a_relay_that_leaves_usb_on_reset_is_found_again_behind_its_device_path() {
+    // A real relay that resets drops off USB and comes back as a new serial device: here the
+    // pty hangs up, the device path goes, and a new pty appears behind it 300 ms later.
+    let scene = scene();
+    let t = fresh(&scene);
+    let dir = tempfile::tempdir().unwrap();
+    let device = dir.path().join("usb-meshtwin-relay");
+    let sim = start_sim_relay_at(
+        t.clone(),
+        SimConfig::default(),
+        &device,
+        Some(ramp_source()),
+    )
+    .unwrap();
+    let path = sim.path().unwrap().to_string();
+    assert!(
+        std::fs::symlink_metadata(&device)
+            .unwrap()
+            .file_type()
+            .is_symlink()
+    );
+    let link = ReopeningLink::new(
+        move || SerialLink::open(&path, 1_000_000).map_err(std::io::Error::other),
+        ReopenPolicy {
+            retry: Duration::from_millis(20),
+            give_up_after: Some(Duration::from_secs(10)),
+        },
+    )
+    .unwrap();
+    let mut b = Bridge::connect(link, config()).unwrap();
+    let m = match_topology(b.map(), &scene, MatchOptions::default());
+    assert!(m.is_exact(), "{:?}", m.mismatches);
+    let order = m.assignment.order();
+    let reversed = m.assignment.reversed.clone();
+    let mut sweeps = BTreeSet::new();
+    let clean = frames_until(&mut b, &order, &reversed, 20, &mut sweeps, |_, b| {
+        b.stats().health_checks >= 2
+    });
+    assert!(clean.iter().all(|f| f.missing == 0));
+    let full_rate_s = clean.last().unwrap().frame.t - clean[0].frame.t;
+    let full_period = full_rate_s / (clean.len() - 1) as f64;
+
+    sim.inject(Fault::Reenumerate {
+        gone: Duration::from_millis(300),
+    });
+    // Through the reset to complete frames again, on the same Bridge.
+    let mut gap = Vec::new();
+    frames_until(&mut b, &order, &reversed, 30, &mut sweeps, |f, b| {
+        if f.missing * 2 > order.len() {
+            gap.push(f.frame.t);
+        }
+        b.stats().relay_resets > 0 && f.missing == 0
+    });
+    let s = b.stats();
+    assert_eq!(s.port_losses, 1, "{s:?}");
+    assert_eq!(s.port_reopens, 1, "{s:?}");
+    assert_eq!(s.relay_resets, 1, "{s:?}");
+    let notices = b.take_notices();
+    let lost = notices
+        .iter()
+        .position(|n| matches!(n, Notice::Port(LinkEvent::Lost { .. })));
+    let back = notices
+        .iter()
+        .position(|n| matches!(n, Notice::Port(LinkEvent::Reopened { .. })));
+    let reset = notices
+        .iter()
+        .position(|n| matches!(n, Notice::RelayReset { .. }));
+    assert!(
+        lost < back && back < reset && lost.is_some(),
+        "lost, reopened, then the reset found: {notices:?}"
+    );
+    if let Some(Notice::Port(LinkEvent::Reopened { after, .. })) = back.map(|i| &notices[i]) {
+        assert!(*after >= Duration::from_millis(250), "{after:?}");
+    }
+    eprintln!(
+        "reenumeration: {} near-empty frames over {:.3} s (full sweep every {:.1} ms); {notices:?}; {s:?}",
+        gap.len(),
+        gap.last().zip(gap.first()).map_or(0.0, |(b, a)| b - a),
+        full_period * 1e3
+    );
+    // Near-empty frames came at the pace of full sweeps, not as fast as the bare relay
+    // answers (hundreds a second).
+    if gap.len() >= 2 {
+        let span = gap.last().unwrap() - gap[0];
+        let rate_cap = span / full_period + 3.0;
+        assert!(
+            (gap.len() as f64) <= rate_cap * 1.5,
+            "{} near-empty frames in {span:.3} s (full sweeps every {:.1} ms)",
+            gap.len(),
+            full_period * 1e3
+        );
+    }
+    // Stable afterwards: complete frames, and no cabling change.
+    frames_until(&mut b, &order, &reversed, 20, &mut sweeps, |f, b| {
+        f.missing == 0 && b.stats().health_checks >= s.health_checks + 8
+    });
+    assert_eq!(b.stats().topology_changes, 0, "{:?}", b.stats());
+    let report = sim.stop();
+    assert_eq!(report.reenumerations, 1);
+    assert!(
+        std::fs::symlink_metadata(&device).is_err(),
+        "the device path is removed at stop"
+    );
 }

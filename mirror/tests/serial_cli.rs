@@ -121,6 +121,10 @@ fn bridge_detects_and_rides_out_faults_injected_by_simulate() {
     let unplugged = (victim + 10) % mesh.modules.len();
     let swap = format!("{victim}:{},{victim}:{}@3.5", ports[0], ports[1]);
     let unplug = format!("{unplugged}@1..1.6");
+    // The relay resets as a real one does: it leaves USB and comes back as a new pty behind
+    // the device path 0.3 s later.
+    let dir = tempfile::tempdir().unwrap();
+    let device = dir.path().join("usb-meshtwin-relay");
     let mut sim = meshtwin()
         .args(["simulate", "--seconds", "120", "--scene"])
         .arg(&scene_path)
@@ -133,11 +137,13 @@ fn bridge_detects_and_rides_out_faults_injected_by_simulate() {
         .args([
             "--unplug",
             &unplug,
-            "--relay-reset-at",
-            "2.2",
+            "--relay-reenumerate-at",
+            "2.2:0.3",
             "--swap-cable",
             &swap,
+            "--device",
         ])
+        .arg(&device)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -147,9 +153,8 @@ fn bridge_detects_and_rides_out_faults_injected_by_simulate() {
         .read_line(&mut first)
         .unwrap();
     let port = first.trim().to_string();
-    assert!(port.starts_with("/dev/"), "{first:?}");
+    assert_eq!(Path::new(&port), device, "{first:?}");
 
-    let dir = tempfile::tempdir().unwrap();
     let record = dir.path().join("faults.frames");
     let frames = 480;
     let out = meshtwin()
@@ -179,6 +184,10 @@ fn bridge_detects_and_rides_out_faults_injected_by_simulate() {
     assert!(count(&status, "CRC/format errors") > 0, "{status}");
     assert_eq!(count(&status, "relay resets"), 1, "{status}");
     assert!(status.contains("restarted (uptime"), "{status}");
+    // Its device vanished and was opened again by the same bridge.
+    assert_eq!(count(&status, "port losses"), 1, "{status}");
+    assert_eq!(count(&status, "reopens"), 1, "{status}");
+    assert!(status.contains("port open again after"), "{status}");
     // The unplug, its return and the swap: cabling changes taken into the map, and the
     // swapped plugs named.
     assert!(count(&status, "topology changes") >= 1, "{status}");

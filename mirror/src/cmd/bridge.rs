@@ -2,14 +2,15 @@
 
 use std::collections::BTreeSet;
 use std::path::PathBuf;
-use std::time::Instant;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Args;
 use meshtwin::{Scene, Sensors};
 use meshtwin_bridge::{
     Assignment, Bridge, BridgeConfig, Link, MatchOptions, MeshMap, Mismatch, Notice, Recorder,
-    SerialLink, check_cabling, check_cabling_with_ids, check_id_map, match_topology,
+    ReopenPolicy, ReopeningLink, SerialLink, check_cabling, check_cabling_with_ids, check_id_map,
+    match_topology,
 };
 
 use super::io::read_scene;
@@ -18,8 +19,13 @@ use super::io::read_scene;
 #[derive(Args, Debug)]
 pub struct BridgeArgs {
     /// The relay's serial port (e.g. /dev/ttyACM0, or the path `meshtwin simulate` prints).
+    /// A relay that resets leaves USB and comes back as a new device: give a path that names
+    /// the device (`/dev/serial/by-id/usb-...`) and the bridge opens it again.
     #[arg(long)]
     pub port: String,
+    /// Seconds to keep trying to open the port again after it vanished, before giving up.
+    #[arg(long, default_value_t = 30.0)]
+    pub reopen_timeout: f64,
     /// Baud rate of the port.
     #[arg(long, default_value_t = 1_000_000)]
     pub baud: u32,
@@ -193,8 +199,21 @@ pub fn run(args: &BridgeArgs) -> Result<()> {
             args.check_interval
         );
     }
-    let link = SerialLink::open(&args.port, args.baud)
-        .with_context(|| format!("cannot open serial port {}", args.port))?;
+    if !(args.reopen_timeout.is_finite() && args.reopen_timeout >= 0.0) {
+        anyhow::bail!(
+            "--reopen-timeout {} is not a number of seconds",
+            args.reopen_timeout
+        );
+    }
+    let (path, baud) = (args.port.clone(), args.baud);
+    let link = ReopeningLink::new(
+        move || SerialLink::open(&path, baud).map_err(std::io::Error::other),
+        ReopenPolicy {
+            retry: Duration::from_millis(100),
+            give_up_after: Some(Duration::from_secs_f64(args.reopen_timeout)),
+        },
+    )
+    .with_context(|| format!("cannot open serial port {}", args.port))?;
     let config = BridgeConfig {
         check_interval_us: (args.check_interval > 0.0)
             .then_some((args.check_interval * 1e6) as u64),
@@ -216,7 +235,9 @@ pub fn run(args: &BridgeArgs) -> Result<()> {
     let mut last_status = Instant::now();
     let mut count = 0u64;
     while args.frames.is_none_or(|n| count < n) {
-        let f = bridge.next_frame_oriented(&order, &reversed, sensors)?;
+        let f = bridge
+            .next_frame_oriented(&order, &reversed, sensors)
+            .with_context(|| format!("reading frames from {}", args.port))?;
         count += 1;
         if let Some(r) = recorder.as_mut() {
             r.write(&f.frame)?;
@@ -231,7 +252,7 @@ pub fn run(args: &BridgeArgs) -> Result<()> {
         if last_status.elapsed().as_secs_f64() >= 1.0 || args.frames == Some(count) {
             let s = bridge.stats();
             eprintln!(
-                "frames {count} ({:.1}/s), modules {} of {}, missing {}, incomplete sweeps {}, CRC/format errors {}, timeouts {}, relay resets {}, topology changes {}",
+                "frames {count} ({:.1}/s), modules {} of {}, missing {}, incomplete sweeps {}, CRC/format errors {}, timeouts {}, relay resets {}, topology changes {}, port losses {}",
                 count as f64 / started.elapsed().as_secs_f64(),
                 order.len() - f.missing,
                 order.len(),
@@ -240,7 +261,8 @@ pub fn run(args: &BridgeArgs) -> Result<()> {
                 s.rejected_frames,
                 s.command_timeouts,
                 s.relay_resets,
-                s.topology_changes
+                s.topology_changes,
+                s.port_losses
             );
             last_status = Instant::now();
         }

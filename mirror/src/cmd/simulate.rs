@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use clap::Args;
-use meshtwin_bridge::{Fault, mesh_of_scene, start_sim_relay};
+use meshtwin_bridge::{Fault, mesh_of_scene, start_sim_relay, start_sim_relay_at};
 use meshtwin_meshsim::SimConfig;
 
 use super::io::read_scene;
@@ -58,6 +58,36 @@ pub struct SimulateArgs {
     /// Repeatable.
     #[arg(long, value_name = "EDGE:PORT,EDGE:PORT@T")]
     pub swap_cable: Vec<Swap>,
+    /// Put the relay behind this device path, a symbolic link to its pseudo-terminal that the
+    /// simulation owns (as udev's `/dev/serial/by-id/...`); printed instead of the pty. It must
+    /// not exist or be a symbolic link; it is removed at the end.
+    #[arg(long)]
+    pub device: Option<PathBuf>,
+    /// Reset the relay as a real one resets on USB, at a time: it restarts, its device
+    /// vanishes (the pty hangs up) and comes back as a new pty behind `--device` after GONE
+    /// seconds (default 0.5): `T` or `T:GONE`. Needs `--device`. Repeatable.
+    #[arg(long, value_name = "T[:GONE]")]
+    pub relay_reenumerate_at: Vec<Reenumerate>,
+}
+
+/// `--relay-reenumerate-at T[:GONE]`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Reenumerate {
+    /// When the relay resets.
+    pub at: Seconds,
+    /// How long its device is away.
+    pub gone: Seconds,
+}
+
+impl FromStr for Reenumerate {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (at, gone) = match s.split_once(':') {
+            Some((a, g)) => (a.parse::<Seconds>()?, g.parse::<Seconds>()?),
+            None => (s.parse::<Seconds>()?, Seconds(0.5)),
+        };
+        Ok(Reenumerate { at, gone })
+    }
 }
 
 fn probability(s: &str) -> Result<f64, String> {
@@ -192,7 +222,14 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         loss: args.drop_rate,
         ..SimConfig::default()
     };
-    let sim = start_sim_relay(mesh, config).context("cannot start the simulated mesh")?;
+    if !args.relay_reenumerate_at.is_empty() && args.device.is_none() {
+        anyhow::bail!("--relay-reenumerate-at needs --device (the path that survives it)");
+    }
+    let sim = match &args.device {
+        Some(d) => start_sim_relay_at(mesh, config, d, None),
+        None => start_sim_relay(mesh, config),
+    }
+    .context("cannot start the simulated mesh")?;
     if args.usb_crc_error_rate > 0.0 || args.usb_drop_rate > 0.0 {
         sim.inject(Fault::UsbFaults {
             corruption: args.usb_crc_error_rate,
@@ -210,6 +247,14 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
     }
     for s in &args.swap_cable {
         sim.schedule(s.at.duration(), Fault::SwapCables { a: s.a, b: s.b });
+    }
+    for r in &args.relay_reenumerate_at {
+        sim.schedule(
+            r.at.duration(),
+            Fault::Reenumerate {
+                gone: r.gone.duration(),
+            },
+        );
     }
     let path = sim
         .path()
@@ -272,6 +317,15 @@ mod tests {
         assert!("7:0@4".parse::<Swap>().is_err());
         assert!("-1".parse::<Seconds>().is_err());
         assert!(probability("1.5").is_err());
+        assert_eq!(
+            "2:0.3".parse::<Reenumerate>(),
+            Ok(Reenumerate {
+                at: Seconds(2.0),
+                gone: Seconds(0.3)
+            })
+        );
+        assert_eq!("2".parse::<Reenumerate>().unwrap().gone, Seconds(0.5));
+        assert!("2:x".parse::<Reenumerate>().is_err());
         assert_eq!(probability("0.01"), Ok(0.01));
     }
 }
