@@ -3,18 +3,26 @@
 //! Pins: UART0 TX/RX GPIO0/1 = port 0; UART1 TX/RX GPIO4/5 = port 1; PIO0 UARTs TX/RX
 //! GPIO10/11 = port 2 and GPIO12/13 = port 3; USB CDC = port 4 (used on the relay); ADC0
 //! (GPIO26) = probe A, ADC1 (GPIO27) = probe B through the DG2788A, whose select lines S0/S1 are
-//! GPIO8/9. All links at 1 Mbaud 8N1. Band motors and flash writes of the calibration page are
-//! not driven by this board build (sensing T-Modules): `Motor` and `WriteFlash` actions are
-//! ignored, so calibration lasts until reset.
+//! GPIO8/9. All links at 1 Mbaud 8N1. GPIO22 is the kind strap, read at boot with its pull-up:
+//! tied low = actuated (motor drivers fitted), open = sensing. Band motors (actuated modules):
+//! PWM GPIO14..=17 and direction GPIO18..=21 for bands 0..=3 (see `motor`). The calibration
+//! page lives in the last flash sector (see `flash_page`) and is read at boot.
+//!
+//! Feature `emulator` builds the variant that runs in rp2040js (no bootrom there): rp2040-hal's
+//! `disable-intrinsics`, the module ID read from flash at [`EMU_ID_ADDR`] (the harness writes
+//! it) instead of the flash chip's unique ID, and the flash page stored without the bootrom.
 #![no_std]
 #![no_main]
 
+#[cfg(not(feature = "emulator"))]
 mod flash_id;
+mod flash_page;
+mod motor;
 mod pio_uart;
 
 use core::panic::PanicInfo;
 
-use embedded_hal::digital::OutputPin;
+use embedded_hal::digital::{InputPin, OutputPin};
 use fugit::RateExtU32;
 use meshtwin_firmware::ladder::Pull;
 use meshtwin_firmware::packet::{ModuleKind, USB_PORT};
@@ -26,6 +34,7 @@ use rp2040_hal::{
     gpio::{DynPullType, FunctionPio0, FunctionUart, Pins, PullNone},
     pac,
     pio::{PIOBuilder, PIOExt, PinDir, ShiftDirection},
+    pwm::Slices,
     uart::{DataBits, StopBits, UartConfig, UartPeripheral},
     usb::UsbBus,
 };
@@ -38,6 +47,23 @@ use usbd_serial::SerialPort;
 pub static BOOT2: [u8; 256] = rp2040_boot2::BOOT_LOADER_W25Q080;
 
 const XTAL_HZ: u32 = 12_000_000;
+/// Emulator build: where the harness puts the module's 64-bit ID (little-endian) in flash.
+#[cfg(feature = "emulator")]
+pub const EMU_ID_ADDR: usize = 0x101F_E000;
+
+/// The module's 64-bit ID: the flash chip's unique ID, or in the emulator build the word the
+/// harness wrote at [`EMU_ID_ADDR`].
+fn module_id() -> u64 {
+    #[cfg(feature = "emulator")]
+    {
+        // SAFETY: mapped flash, readable through XIP.
+        unsafe { core::ptr::read_volatile(EMU_ID_ADDR as *const u64) }
+    }
+    #[cfg(not(feature = "emulator"))]
+    {
+        flash_id::unique_id()
+    }
+}
 const BAUD: u32 = 1_000_000;
 
 #[panic_handler]
@@ -108,15 +134,43 @@ fn main() -> ! {
     );
     let timer = Timer::new(pac.TIMER, &mut pac.RESETS, &clocks);
 
+    // Kind strap: low = actuated.
+    let mut strap = pins.gpio22.into_pull_up_input();
+    cortex_m::asm::delay(1_000);
+    let kind = if strap.is_low().unwrap_or(false) {
+        ModuleKind::Actuated
+    } else {
+        ModuleKind::Sensing
+    };
     let config = ModuleConfig {
-        id: flash_id::unique_id(),
-        kind: ModuleKind::Sensing,
+        id: module_id(),
+        kind,
         bands: 0x0F,
     };
     // SAFETY: the only reference to MODULE, taken once here; the module is started in place
     // (it is about 94 KB: building it on the stack would not fit).
     let module = unsafe { &mut *core::ptr::addr_of_mut!(MODULE) };
-    module.start(config, None, timer.get_counter().ticks());
+    let page = flash_page::read();
+    module.start(config, Some(&page), timer.get_counter().ticks());
+
+    // Band motors, off; driven only on actuated modules (the module sends no other motor action).
+    let slices = Slices::new(pac.PWM, &mut pac.RESETS);
+    let mut s7 = slices.pwm7;
+    let mut s0 = slices.pwm0;
+    s7.channel_a.output_to(pins.gpio14);
+    s7.channel_b.output_to(pins.gpio15);
+    s0.channel_a.output_to(pins.gpio16);
+    s0.channel_b.output_to(pins.gpio17);
+    let mut motors = motor::Motors::new(
+        s7.into_mode(),
+        s0.into_mode(),
+        [
+            pins.gpio18.into_push_pull_output().into_dyn_pin(),
+            pins.gpio19.into_push_pull_output().into_dyn_pin(),
+            pins.gpio20.into_push_pull_output().into_dyn_pin(),
+            pins.gpio21.into_push_pull_output().into_dyn_pin(),
+        ],
+    );
 
     // Ports 0 and 1: hardware UARTs.
     let uart0 = UartPeripheral::new(
@@ -302,7 +356,8 @@ fn main() -> ! {
                     let b = probe_b.as_mut().and_then(|p| adc.read(p).ok()).unwrap_or(0);
                     module.adc_sample(a, b);
                 }
-                Action::Motor { .. } | Action::WriteFlash(_) => {}
+                Action::Motor { band, duty } => motors.set(band, duty),
+                Action::WriteFlash(page) => flash_page::write(&page),
             }
         }
 
