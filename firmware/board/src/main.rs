@@ -292,6 +292,10 @@ fn main() -> ! {
             .product("T-Module relay")
             .serial_number("0")])
         .unwrap()
+        // 64-byte control packets (full speed allows 8..=64; rp2040js's CDC host needs the
+        // 9-byte configuration descriptor header in one packet).
+        .max_packet_size_0(64)
+        .unwrap()
         .device_class(usbd_serial::USB_CLASS_CDC)
         .build();
 
