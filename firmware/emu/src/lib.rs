@@ -360,7 +360,7 @@ impl Drop for Harness {
 }
 
 fn decode_hex(s: &str) -> Result<Vec<u8>, EmuError> {
-    if s.len() % 2 != 0 {
+    if !s.len().is_multiple_of(2) {
         return Err(EmuError::Protocol(format!("odd hex length {}", s.len())));
     }
     (0..s.len())

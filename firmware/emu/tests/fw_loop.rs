@@ -20,7 +20,7 @@ fn toolchain() -> Option<Toolchain> {
             if std::env::var_os("MESHTWIN_EMU_REQUIRED").is_some() {
                 panic!("{e} (MESHTWIN_EMU_REQUIRED is set, so this is a failure)");
             }
-            eprintln!("SKIPPED firmware-in-the-loop test: {e}");
+            eprintln!("SKIPPED (not run): {e}");
             None
         }
     }
