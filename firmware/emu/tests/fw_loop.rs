@@ -9,8 +9,10 @@ use meshtwin_firmware::calibration::{BandCalibration, StoredState};
 use meshtwin_firmware::host::RequesterConfig;
 use meshtwin_firmware::ladder::CELL_UM;
 use meshtwin_firmware::packet::{
-    BandStatus, CalibrateOp, Message, NackCode, Query, Record, RecordData, Targets, sweep_flags,
+    BandStatus, CalibrateOp, ConfigKey, Message, NackCode, Query, Record, RecordData, Targets,
+    sweep_flags,
 };
+use meshtwin_firmware::testsupport::Actuator;
 use meshtwin_fwemu::{EmuHost, Harness, Link, ModuleSpec, Toolchain, locate, probe_counts};
 
 fn toolchain() -> Option<Toolchain> {
@@ -265,4 +267,104 @@ fn actuated_module_drives_its_motors_and_keeps_calibration_in_flash() {
     };
     let expect = ((centre_um(50) + 1_500) as i64 * 1_020_000 / 1_000_000) as i32;
     assert_eq!(l.extension[2] as i32, (expect + 5) / 10);
+}
+
+#[test]
+fn motor_pins_close_the_loop_through_a_modelled_actuator() {
+    let Some(tc) = toolchain() else { return };
+    // One actuated module that is also the relay.
+    let modules = [ModuleSpec {
+        id: ID_BASE + 7,
+        actuated: true,
+        relay: true,
+    }];
+    let mut h = Harness::spawn(&tc, &modules, &[]).expect("harness starts");
+    let fixed = [40, 50, 60].map(|c| probe_counts(Some(centre_um(c))));
+    let start_um = centre_um(30) as f64;
+    // Band 0 on a lead screw: 150 mm/s at full duty, 0.2 mm backlash, stiction below 100 per mille.
+    let mut act = Actuator::new(start_um, 150_000.0, 200.0, 100.0);
+    let counts = |x: f64| {
+        [
+            probe_counts(Some(x.round() as i32)),
+            fixed[0],
+            fixed[1],
+            fixed[2],
+        ]
+    };
+    h.set_adc(0, counts(act.position_um)).expect("adc");
+    assert!(
+        h.wait_usb(100_000).expect("run"),
+        "relay USB not configured"
+    );
+    h.run(10_000, &[], false).expect("run");
+    let mut host = EmuHost::new(h, RequesterConfig::default());
+    let (r, _) = host
+        .request(
+            &[],
+            Message::Configure {
+                key: ConfigKey::MaxSpeedUmPerS,
+                value: 100_000,
+            },
+            500_000,
+        )
+        .expect("run")
+        .expect("configure answered");
+    assert!(matches!(r, Message::Ack { .. }), "{r:?}");
+
+    let target_um = 71_000;
+    let targets = Targets {
+        mask: 0b0001,
+        extension: [(target_um / 10) as u16, 0, 0, 0],
+        timeout_ms: 2_000,
+    };
+    let (r, _) = host
+        .request(&[], Message::SetTargets(targets), 500_000)
+        .expect("run")
+        .expect("targets answered");
+    assert!(matches!(r, Message::Ack { .. }), "{r:?}");
+
+    // 1 ms steps: the band moves at the duty the pins show, the ADC follows the band.
+    let step_us = 1_000;
+    let mut max_duty = 0;
+    let mut reversed = false;
+    let mut settled_at = None;
+    for k in 0..300 {
+        let st = host.harness.status(0).expect("status");
+        let duty = st.motors[0].duty_per_mille();
+        max_duty = max_duty.max(duty);
+        reversed |= duty < 0;
+        assert!(st.motors[1..].iter().all(|m| m.level == 0));
+        act.step(duty as i16, step_us as f64 / 1e6);
+        host.harness
+            .set_adc(0, counts(act.position_um))
+            .expect("adc");
+        host.harness.run(step_us, &[], false).expect("run");
+        if duty == 0 && (act.position_um - target_um as f64).abs() < 2_000.0 {
+            settled_at.get_or_insert(k);
+        }
+        if settled_at.is_some_and(|s| k > s + 20) {
+            break;
+        }
+    }
+    let settled = settled_at.unwrap_or_else(|| {
+        panic!(
+            "band did not settle at {target_um} um: at {} um",
+            act.position_um
+        )
+    });
+    assert!(
+        max_duty >= 500,
+        "the move ran at {max_duty} per mille at most"
+    );
+    assert!(!reversed, "the drive reversed on a move in one direction");
+    // The rate limit (100 mm/s) makes 10 mm last at least 100 ms.
+    assert!(settled >= 90, "settled after {settled} ms");
+    // Held: the motor stays off and the band where it stopped.
+    let st = host.harness.status(0).expect("status");
+    assert_eq!(st.motors[0].level, 0);
+    assert!(
+        (act.position_um - target_um as f64).abs() < 2_000.0,
+        "{} um",
+        act.position_um
+    );
 }
