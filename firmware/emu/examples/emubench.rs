@@ -1,7 +1,9 @@
 //! Figures of the board binary in the rp2040js emulator, for chains of N modules (relay first,
 //! module i's UART1 to module i+1's UART0, 1 Mbaud): time until the relay's USB CDC is
 //! configured, polled enumeration, a routed lengths read of the farthest module, and back-to-back
-//! lengths sweeps (records per second of emulated time), with the emulator's speed.
+//! lengths sweeps (records per second of emulated time), with the emulator's speed; and the
+//! same figures from the discrete-event simulator (`meshtwin-meshsim`, default settings) for
+//! the same chain, to compare its timing model with the real binary.
 //!
 //! ```sh
 //! cargo run --release -p meshtwin-fwemu --example emubench [-- 2 4 8]
@@ -11,8 +13,62 @@ use std::time::Instant;
 
 use anyhow::{Context, bail};
 use meshtwin_firmware::host::RequesterConfig;
+use meshtwin_firmware::packet::ModuleKind;
 use meshtwin_firmware::packet::{Message, Query, sweep_flags};
 use meshtwin_fwemu::{EmuHost, Harness, ModuleSpec, locate, probe_counts};
+use meshtwin_meshsim::topology::{ModuleSpec as SimModule, PortLink, module_id};
+use meshtwin_meshsim::{MeshSim, SimConfig, SimHost, Topology};
+
+/// The simulator's figures for the chain: (enumeration ms, far RTT us, sweep ms).
+fn simulated(n: usize) -> anyhow::Result<(f64, u64, f64)> {
+    let modules = (0..n)
+        .map(|i| SimModule {
+            id: module_id(i),
+            kind: ModuleKind::Sensing,
+            ports: [
+                (i > 0).then(|| PortLink {
+                    module: i - 1,
+                    port: 1,
+                }),
+                (i + 1 < n).then(|| PortLink {
+                    module: i + 1,
+                    port: 0,
+                }),
+                None,
+                None,
+            ],
+        })
+        .collect();
+    let topo = Topology {
+        modules,
+        relay: 0,
+        edges: None,
+    };
+    let mut host = SimHost::new(
+        MeshSim::new(topo, SimConfig::default())?,
+        RequesterConfig::default(),
+    );
+    host.sim.advance(20_000);
+    let t0 = host.sim.now_us();
+    let (map, failed) = host.enumerate_polled(500_000);
+    if map.modules.len() != n || !failed.is_empty() {
+        bail!("simulator enumerated {} of {n}", map.modules.len());
+    }
+    let enum_ms = (host.sim.now_us() - t0) as f64 / 1e3;
+    let (_, rtt) = host
+        .request(&vec![1u8; n - 1], Message::ReadLengths, 500_000)
+        .context("simulated far read")?;
+    let sweeps = 20;
+    let t0 = host.sim.now_us();
+    for _ in 0..sweeps {
+        let s = host.sweep(Query::Lengths, 50_000, 2_000, 200_000);
+        if s.last_flags.is_none() || s.records.len() != n {
+            bail!("simulated sweep incomplete");
+        }
+    }
+    let sweep_ms = (host.sim.now_us() - t0) as f64 / 1e3 / sweeps as f64;
+    Ok((enum_ms, rtt, sweep_ms))
+}
 
 fn main() -> anyhow::Result<()> {
     let sizes: Vec<usize> = std::env::args()
@@ -108,6 +164,17 @@ fn main() -> anyhow::Result<()> {
             records as f64 / (sweep_us / 1e6),
             stats.instructions as f64 / (stats.wall_ms.max(1) as f64 / 1e3) / 1e6,
             wall_s / emu_s,
+        );
+        let (se, sr, ss) = simulated(n)?;
+        println!(
+            "{:>3} {:>9} {:>11.2} {:>12} {:>10.3} {:>12.0} {:>13.0}   (meshsim, same chain)",
+            n,
+            "-",
+            se,
+            sr,
+            ss,
+            1e3 / ss,
+            n as f64 * 1e3 / ss
         );
         if stats.overruns != 0 || stats.late != 0 {
             println!(

@@ -154,6 +154,7 @@ export class Chip {
     ]);
     this.adcReads = 0;
     this.hostRx = [];
+    this.hostTx = [];
     this.usbConnected = false;
     this.boot();
   }
@@ -229,6 +230,22 @@ export class Chip {
       this.cdc.onSerialData = (buf) => {
         for (const b of buf) this.hostRx.push(b);
       };
+    }
+  }
+
+  /** Moves bytes the caller wrote into rp2040js's CDC host FIFO (512 bytes) as room frees. */
+  feedHost() {
+    if (!this.cdc || !this.usbConnected || this.hostTx.length === 0) return;
+    const fifo = this.cdc.txFIFO;
+    let n = 0;
+    while (n < this.hostTx.length && !fifo.full) fifo.push(this.hostTx[n++]);
+    this.hostTx.splice(0, n);
+    // One OUT transfer with all of it: sendSerialByte per byte would complete the device's
+    // armed transfer with the first byte alone.
+    if (n > 0 && this.cdc.pendingReadSize != null) {
+      const size = this.cdc.pendingReadSize;
+      this.cdc.pendingReadSize = null;
+      this.cdc.completeRead(size);
     }
   }
 
@@ -336,6 +353,7 @@ export class Mesh {
     const slice = Math.min(...this.wireList.map((w) => w.byteNs()), 10000) - 200;
     while (this.nowNs < end) {
       const next = Math.min(end, this.nowNs + slice);
+      this.relay.feedHost();
       for (const w of this.wireList) w.arm();
       for (const c of this.chips) this.instructions += c.runUntil(next);
       this.nowNs = next;
@@ -388,7 +406,7 @@ export function handle(cmd) {
       const r = mesh.relay;
       if (cmd.tx) {
         if (!r.usbConnected) throw new Error('the relay has not enumerated on USB yet');
-        for (const b of unhex(cmd.tx)) r.cdc.sendSerialByte(b);
+        r.hostTx.push(...unhex(cmd.tx));
       }
       mesh.run(cmd.us ?? 1000, !!cmd.until_rx);
       const rx = r.hostRx.splice(0);
