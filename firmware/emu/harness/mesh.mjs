@@ -208,6 +208,7 @@ export class Chip {
         if (w) w.write(b);
       };
     }
+    this.usbConnected = false;
     if (this.relay) {
       const cdc = new USBCDC(rp.usbCtrl);
       this.cdc = cdc;
@@ -334,14 +335,17 @@ export class Mesh {
       }
     }
     for (const c of this.chips) c.wires = [null, null];
-    for (const [a, pa, b, pb] of this.links) {
-      const [A, B, ua, ub] = [this.chips[a], this.chips[b], UART_OF_PORT[pa], UART_OF_PORT[pb]];
-      const ab = new Wire(A, ua, B, ub);
-      const ba = new Wire(B, ub, A, ua);
-      A.wires[ua] = ab;
-      B.wires[ub] = ba;
-      this.wireList.push(ab, ba);
-    }
+    for (const l of this.links) this.connect(l);
+  }
+
+  /** Creates both directions of link `[a, pa, b, pb]`. */
+  connect([a, pa, b, pb]) {
+    const [A, B, ua, ub] = [this.chips[a], this.chips[b], UART_OF_PORT[pa], UART_OF_PORT[pb]];
+    const ab = new Wire(A, ua, B, ub);
+    const ba = new Wire(B, ub, A, ua);
+    A.wires[ua] = ab;
+    B.wires[ub] = ba;
+    this.wireList.push(ab, ba);
   }
 
   /** Advances every chip by `us` of emulated time (or until the relay sent host bytes). */
@@ -372,7 +376,11 @@ export class Mesh {
     c.rp2040.clock.tick(t);
     c.rp2040.core.SP = 0x20042000;
     c.rp2040.core.PC = FLASH_BASE;
-    this.wire();
+    // Its cables are plugged in again (bytes on them are lost); other links keep running.
+    this.wireList = this.wireList.filter((w) => w.from !== c && w.to !== c);
+    for (const l of this.links) {
+      if (l[0] === i || l[2] === i) this.connect(l);
+    }
   }
 }
 

@@ -8,6 +8,8 @@
 //! [`EmuHost`] drives a [`Requester`] against it in emulated time. [`locate`] finds node, the
 //! harness's npm packages and the built binary, and says which is missing.
 
+#![warn(missing_docs)]
+
 use std::io::{BufRead, BufReader, Write};
 use std::path::{Path, PathBuf};
 use std::process::{Child, ChildStdin, ChildStdout, Command, Stdio};
