@@ -78,8 +78,9 @@ unsafe fn write_in_ram(f: &RomFns, page: &[u8; PAGE_SIZE]) {
     unsafe {
         (f.connect)();
         (f.exit_xip)();
-        // 4 KB sector erase (command 0x20); no larger block fits in the sector.
-        (f.erase)(CALIB_OFFSET, SECTOR, SECTOR as u32, 0x20);
+        // The Pico SDK's arguments (64 KB block erase 0xD8 where a whole block is covered):
+        // for one 4 KB sector the bootrom uses its 4 KB sector erase (0x20).
+        (f.erase)(CALIB_OFFSET, SECTOR, 1 << 16, 0xD8);
         (f.program)(CALIB_OFFSET, page.as_ptr(), PAGE_SIZE);
         (f.flush)();
         (f.enter_xip)();

@@ -368,3 +368,43 @@ fn motor_pins_close_the_loop_through_a_modelled_actuator() {
         act.position_um
     );
 }
+
+#[test]
+fn the_harness_refuses_bad_input_with_a_reason() {
+    let Some(tc) = toolchain() else { return };
+    let relay = [ModuleSpec {
+        id: 1,
+        actuated: false,
+        relay: true,
+    }];
+    // Not an ELF file.
+    let not_elf = Toolchain {
+        firmware: std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("Cargo.toml"),
+        ..tc.clone()
+    };
+    match Harness::spawn(&not_elf, &relay, &[]) {
+        Err(meshtwin_fwemu::EmuError::Refused { op, message }) => {
+            assert_eq!(op, "init");
+            assert!(message.contains("ELF"), "{message}");
+        }
+        other => panic!("expected a refusal, got {:?}", other.err()),
+    }
+    // A link on a PIO port, and a module without a relay.
+    match Harness::spawn(&tc, &relay, &[((0, 2), (0, 3))]) {
+        Err(meshtwin_fwemu::EmuError::Refused { message, .. }) => {
+            assert!(message.contains("not a hardware UART"), "{message}")
+        }
+        other => panic!("expected a refusal, got {:?}", other.err()),
+    }
+    let no_relay = [ModuleSpec {
+        relay: false,
+        ..relay[0]
+    }];
+    assert!(Harness::spawn(&tc, &no_relay, &[]).is_err());
+    // Commands to a module that does not exist.
+    let mut h = Harness::spawn(&tc, &relay, &[]).expect("harness starts");
+    assert!(h.status(5).is_err());
+    assert!(h.set_adc(3, [[0; 4]; 4]).is_err());
+    // Host bytes before the relay's USB is configured.
+    assert!(h.run(10, &[0x00], false).is_err());
+}
