@@ -6,8 +6,12 @@
 //! the same chain, to compare its timing model with the real binary.
 //!
 //! ```sh
-//! cargo run --release -p meshtwin-fwemu --example emubench [-- 2 4 8]
+//! cargo run --release -p meshtwin-fwemu --example emubench [-- [--profile] 2 4 8]
 //! ```
+//!
+//! `--profile` samples the program counter of module 1 during the sweeps of each chain and
+//! prints the functions where it spends its time (symbolised with `llvm-symbolizer` from the
+//! ELF's symbols, if that tool is on the path).
 
 use std::time::Instant;
 
@@ -71,8 +75,11 @@ fn simulated(n: usize) -> anyhow::Result<(f64, u64, f64)> {
 }
 
 fn main() -> anyhow::Result<()> {
-    let sizes: Vec<usize> = std::env::args()
-        .skip(1)
+    let args: Vec<String> = std::env::args().skip(1).collect();
+    let profile = args.iter().any(|a| a == "--profile");
+    let sizes: Vec<usize> = args
+        .iter()
+        .filter(|a| *a != "--profile")
         .map(|a| a.parse().context("module counts are integers"))
         .collect::<anyhow::Result<_>>()?;
     let sizes = if sizes.is_empty() {
@@ -136,6 +143,10 @@ fn main() -> anyhow::Result<()> {
             .context("farthest module did not answer")?;
 
         let sweeps = 20;
+        let sampled = profile && n > 1;
+        if sampled {
+            host.harness.profile(1, 7)?;
+        }
         let t0 = host.harness.now_us();
         let mut records = 0;
         for _ in 0..sweeps {
@@ -150,6 +161,11 @@ fn main() -> anyhow::Result<()> {
             records += s.records.len();
         }
         let sweep_us = (host.harness.now_us() - t0) as f64;
+        let samples = if sampled {
+            host.harness.profile(1, 0)?
+        } else {
+            Vec::new()
+        };
         let stats = host.harness.stats()?;
         let emu_s = stats.now_us / 1e6;
         let wall_s = wall.elapsed().as_secs_f64();
@@ -176,6 +192,9 @@ fn main() -> anyhow::Result<()> {
             1e3 / ss,
             n as f64 * 1e3 / ss
         );
+        if sampled {
+            print_profile(&tc.firmware, &samples);
+        }
         if stats.overruns != 0 || stats.late != 0 {
             println!(
                 "    note: {} overruns, {} late bytes",
@@ -184,4 +203,47 @@ fn main() -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+/// Prints the share of samples per function (top 8), or per address without llvm-symbolizer.
+fn print_profile(elf: &std::path::Path, samples: &[(u32, u64)]) {
+    use std::io::Write;
+    use std::process::{Command, Stdio};
+    let total: u64 = samples.iter().map(|s| s.1).sum();
+    if total == 0 {
+        return;
+    }
+    let input: String = samples
+        .iter()
+        .map(|(pc, _)| format!("0x{pc:x}\n"))
+        .collect();
+    let names: Option<Vec<String>> = (|| {
+        let mut child = Command::new("llvm-symbolizer")
+            .arg(format!("--obj={}", elf.display()))
+            .args(["--functions=linkage", "--no-inlines", "--output-style=GNU"])
+            .stdin(Stdio::piped())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::null())
+            .spawn()
+            .ok()?;
+        child.stdin.take()?.write_all(input.as_bytes()).ok()?;
+        let out = child.wait_with_output().ok()?;
+        let text = String::from_utf8_lossy(&out.stdout).into_owned();
+        // GNU style: function line, then file:line line, per address.
+        let v: Vec<String> = text.lines().step_by(2).map(str::to_string).collect();
+        (v.len() == samples.len()).then_some(v)
+    })();
+    let mut by: std::collections::BTreeMap<String, u64> = Default::default();
+    for (i, (pc, k)) in samples.iter().enumerate() {
+        let name = names
+            .as_ref()
+            .map_or_else(|| format!("0x{pc:08x}"), |v| v[i].clone());
+        *by.entry(name).or_default() += k;
+    }
+    let mut v: Vec<_> = by.into_iter().collect();
+    v.sort_by(|a, b| b.1.cmp(&a.1));
+    println!("    module 1 during the sweeps ({total} samples):");
+    for (name, k) in v.into_iter().take(8) {
+        println!("    {:5.1} %  {name}", 100.0 * k as f64 / total as f64);
+    }
 }

@@ -155,6 +155,9 @@ export class Chip {
     this.adcReads = 0;
     this.hostRx = [];
     this.hostTx = [];
+    // PC sampling (`profile`): every n-th instruction, 0 = off.
+    this.profileEvery = 0;
+    this.profile = new Map();
     this.usbConnected = false;
     this.boot();
   }
@@ -262,6 +265,7 @@ export class Chip {
   /** Runs this chip until its clock reaches `ns`. */
   runUntil(ns) {
     const { core, clock } = this.rp2040;
+    const every = this.profileEvery;
     let n = 0;
     while (clock.nanos < ns) {
       if (core.waiting) {
@@ -269,6 +273,10 @@ export class Chip {
         const d = next > 0 ? Math.min(next, ns - clock.nanos) : ns - clock.nanos;
         clock.tick(d);
       } else {
+        if (every && n % every === 0) {
+          const pc = core.PC;
+          this.profile.set(pc, (this.profile.get(pc) || 0) + 1);
+        }
         const cycles = core.executeInstruction();
         clock.tick(cycles * CYCLE_NS);
         n++;
@@ -433,6 +441,18 @@ export function handle(cmd) {
         gpio_oe: c.rp2040.sio.gpioOutputEnable,
         pc: c.rp2040.core.PC,
       };
+    }
+    case 'profile': {
+      // Starts (every > 0) or stops (every = 0) PC sampling of one module; returns and clears
+      // the samples taken so far as [pc, count] pairs.
+      const c = mesh.chips[cmd.module];
+      if (!c) throw new Error(`no module ${cmd.module}`);
+      const every = cmd.every ?? 0;
+      if (!Number.isInteger(every) || every < 0) throw new Error('every must be an integer >= 0');
+      const samples = [...c.profile.entries()];
+      c.profile = new Map();
+      c.profileEvery = every;
+      return { ok: true, samples };
     }
     case 'restart':
       mesh.restart(cmd.module);

@@ -333,6 +333,15 @@ impl Harness {
         })
     }
 
+    /// Starts (`every` > 0: every `every`-th instruction) or stops (`every` = 0) sampling the
+    /// program counter of module `module`; returns the samples taken since the last call as
+    /// (address, count) pairs.
+    pub fn profile(&mut self, module: usize, every: u32) -> Result<Vec<(u32, u64)>, EmuError> {
+        let v = self.call(json!({"op": "profile", "module": module, "every": every}))?;
+        serde_json::from_value(v["samples"].clone())
+            .map_err(|e| EmuError::Protocol(format!("profile samples: {e}")))
+    }
+
     /// Restarts module `module` (a power cycle: RAM lost, flash kept).
     pub fn restart(&mut self, module: usize) -> Result<(), EmuError> {
         self.call(json!({"op": "restart", "module": module}))?;
