@@ -241,7 +241,7 @@ fn print_profile(elf: &std::path::Path, samples: &[(u32, u64)]) {
         *by.entry(name).or_default() += k;
     }
     let mut v: Vec<_> = by.into_iter().collect();
-    v.sort_by(|a, b| b.1.cmp(&a.1));
+    v.sort_by_key(|e| std::cmp::Reverse(e.1));
     println!("    module 1 during the sweeps ({total} samples):");
     for (name, k) in v.into_iter().take(8) {
         println!("    {:5.1} %  {name}", 100.0 * k as f64 / total as f64);
