@@ -47,6 +47,8 @@ use usbd_serial::SerialPort;
 pub static BOOT2: [u8; 256] = rp2040_boot2::BOOT_LOADER_W25Q080;
 
 const XTAL_HZ: u32 = 12_000_000;
+const BAUD: u32 = 1_000_000;
+
 /// Emulator build: where the harness puts the module's 64-bit ID (little-endian) in flash.
 #[cfg(feature = "emulator")]
 pub const EMU_ID_ADDR: usize = 0x101F_E000;
@@ -64,7 +66,6 @@ fn module_id() -> u64 {
         flash_id::unique_id()
     }
 }
-const BAUD: u32 = 1_000_000;
 
 #[panic_handler]
 fn panic(_: &PanicInfo) -> ! {
