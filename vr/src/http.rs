@@ -79,9 +79,8 @@ pub(crate) fn read_request(stream: &mut TcpStream) -> Result<Request, String> {
                         .map(str::trim)
                 };
                 let has_token = |name: &str, token: &str| {
-                    header(name).is_some_and(|v| {
-                        v.split(',').any(|t| t.trim().eq_ignore_ascii_case(token))
-                    })
+                    header(name)
+                        .is_some_and(|v| v.split(',').any(|t| t.trim().eq_ignore_ascii_case(token)))
                 };
                 let upgrade = has_token("upgrade", "websocket")
                     && has_token("connection", "upgrade")

@@ -1,7 +1,8 @@
 // Drives the meshtwin VR page in headless Chromium with an emulated Meta Quest 3 (iwer), for
 // vr/tests/webxr.rs. Usage: node webxr.mjs URL SCREENSHOT.png
 // Speaks JSON lines: prints {"step": ...} as it goes; after "presenting" it waits for a line
-// "published SEQ" on stdin and then for the page to draw that update.
+// "published SEQ" on stdin and then for the page to draw that update; after "done", for
+// "restarted SEQ" (a new server on the same port) and then for the page to reconnect to it.
 import { readFileSync, writeFileSync } from 'node:fs';
 import { createInterface } from 'node:readline';
 import { createRequire } from 'node:module';
@@ -91,6 +92,13 @@ try {
     return { width: img.width, height: img.height, mean, variance: sum2 / n - mean * mean, coloured: coloured / n };
   }, png.toString('base64'));
   say({ step: 'done', waitedMs, xrFramesBefore, status: after, pixels, consoleErrors });
+
+  // The server goes away and comes back on the same port: the page reconnects by itself.
+  const again = Number((await nextLine()).split(' ')[1]);
+  const t1 = Date.now();
+  await page.waitForFunction(
+    (s) => window.meshtwin.connections === 2 && window.meshtwin.drawnSeq === s, again, { timeout: 15000 });
+  say({ step: 'reconnected', waitedMs: Date.now() - t1, status: await status(), consoleErrors });
   await browser.close();
   process.exit(0);
 } catch (err) {

@@ -101,7 +101,10 @@ fn every_client_gets_every_live_update() {
         }
     }
     let stats = server.stats();
-    assert_eq!((stats.clients, stats.connections, stats.published), (2, 2, 5));
+    assert_eq!(
+        (stats.clients, stats.connections, stats.published),
+        (2, 2, 5)
+    );
 }
 
 #[test]
@@ -137,11 +140,12 @@ fn a_client_that_does_not_read_never_blocks_the_publisher_and_gets_the_latest() 
         let g = next_json(&mut idle);
         seqs.push(g["seq"].as_u64().unwrap());
     }
+    assert!(seqs.windows(2).all(|w| w[0] < w[1]), "in order: {seqs:?}");
     assert!(
-        seqs.windows(2).all(|w| w[0] < w[1]),
-        "in order: {seqs:?}"
+        seqs.len() < 400,
+        "old states were skipped: {} sent",
+        seqs.len()
     );
-    assert!(seqs.len() < 400, "old states were skipped: {} sent", seqs.len());
     drop(server);
 }
 
@@ -165,8 +169,10 @@ fn bad_client_messages_are_ignored() {
         ws.send(Message::text(bad)).unwrap();
     }
     ws.send(Message::binary(vec![0u8, 159, 146, 150])).unwrap();
-    ws.send(Message::text(r#"{"format":"meshtwin/vr@1","kind":"shown","seq":1}"#))
-        .unwrap();
+    ws.send(Message::text(
+        r#"{"format":"meshtwin/vr@1","kind":"shown","seq":1}"#,
+    ))
+    .unwrap();
     let deadline = Instant::now() + Duration::from_secs(10);
     while server.stats().last_shown.is_none() {
         assert!(Instant::now() < deadline, "the good reply was counted");

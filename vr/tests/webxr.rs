@@ -1,6 +1,7 @@
 //! The page in headless Chromium with an emulated headset (iwer), driven by playwright-core
 //! (`vr/test/webxr.mjs`): it receives the wall's topology and a reconstructed geometry, enters
-//! an immersive-vr session, draws a second geometry, and its screenshot is not blank.
+//! an immersive-vr session, draws a second geometry, its screenshot is not blank, and it
+//! reconnects to a server restarted on the same port.
 //!
 //! Needs node, Chromium (`/usr/bin/chromium` or `MESHTWIN_CHROMIUM`) and `npm ci` in
 //! `vr/test/`. Without them it prints `SKIPPED (not run): ...` and passes, unless
@@ -175,5 +176,66 @@ fn the_page_shows_the_live_mesh_in_an_emulated_headset() {
         coloured * 100.0,
         out.display()
     );
+    let addr = server.local_addr();
     server.shutdown();
+
+    // A new server on the same port: the page reconnects and takes its state.
+    let server = VrServer::start(addr, wall()).unwrap();
+    let seq = server.publish(&geometries[0]).unwrap();
+    writeln!(harness.stdin.as_mut().unwrap(), "restarted {seq}").unwrap();
+    let back = harness.expect("reconnected", Duration::from_secs(20));
+    assert_eq!(back["status"]["seq"], 1, "{back}");
+    assert_eq!(back["status"]["connections"], 2);
+    assert_eq!(
+        back["status"]["errors"].as_array().unwrap().len(),
+        0,
+        "{back}"
+    );
+    println!(
+        "webxr: reconnected to a restarted server after {} ms",
+        back["waitedMs"]
+    );
+    server.shutdown();
+}
+
+#[test]
+fn the_vendored_three_is_the_pinned_npm_release() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR"));
+    let npm = root.join("test/node_modules/three");
+    if !npm.is_dir() {
+        if std::env::var_os("MESHTWIN_VR_REQUIRED").is_some() {
+            panic!(
+                "MESHTWIN_VR_REQUIRED is set but {} is missing",
+                npm.display()
+            );
+        }
+        println!(
+            "SKIPPED (not run): no {}: run `npm ci` in vr/test",
+            npm.display()
+        );
+        return;
+    }
+    let lock: Value = serde_json::from_str(
+        &std::fs::read_to_string(root.join("test/package-lock.json")).unwrap(),
+    )
+    .unwrap();
+    let pinned = lock["packages"]["node_modules/three"]["version"]
+        .as_str()
+        .unwrap()
+        .to_owned();
+    let installed: Value =
+        serde_json::from_str(&std::fs::read_to_string(npm.join("package.json")).unwrap()).unwrap();
+    assert_eq!(installed["version"], pinned.as_str());
+    for (vendored, from) in [
+        ("three.module.js", "build/three.module.js"),
+        ("three.core.js", "build/three.core.js"),
+        ("three-LICENSE", "LICENSE"),
+    ] {
+        let a = std::fs::read(root.join("web/vendor").join(vendored)).unwrap();
+        let b = std::fs::read(npm.join(from)).unwrap();
+        assert!(
+            a == b,
+            "web/vendor/{vendored} differs from three@{pinned}'s {from}"
+        );
+    }
 }

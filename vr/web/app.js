@@ -33,7 +33,7 @@ function note(err) {
   console.warn('meshtwin:', text);
 }
 
-// Scene: the mesh stands 1.4 m in front of the viewer's origin, its base on the floor.
+// Scene: the mesh stands 2 m in front of the viewer's origin, its base on the floor.
 const renderer = new THREE.WebGLRenderer({ antialias: true });
 renderer.setPixelRatio(window.devicePixelRatio);
 renderer.setSize(window.innerWidth, window.innerHeight);
@@ -44,8 +44,8 @@ document.getElementById('view').appendChild(renderer.domElement);
 const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x1d2024);
 const camera = new THREE.PerspectiveCamera(55, window.innerWidth / window.innerHeight, 0.02, 50);
-camera.position.set(0, 1.3, 1.6);
-camera.lookAt(0, 0.9, -1.4);
+camera.position.set(0, 1.2, 1.2);
+camera.lookAt(0, 0.9, -2.0);
 scene.add(new THREE.HemisphereLight(0xffffff, 0x404050, 2.2));
 const sun = new THREE.DirectionalLight(0xffffff, 1.6);
 sun.position.set(2, 4, 3);
@@ -103,13 +103,13 @@ function checkTag(msg) {
 function onTopology(msg) {
   if (!Array.isArray(msg.vertices) || !Array.isArray(msg.members)) throw new Error('topology without vertices or members');
   topo = msg;
-  // Centre the mesh on x, stand it on the floor, 1.4 m ahead.
+  // Centre the mesh on x, stand it on the floor, 2 m ahead.
   let minX = Infinity, maxX = -Infinity, minY = Infinity, minZ = Infinity, maxZ = -Infinity;
   for (const [x, y, z] of msg.vertices) {
     minX = Math.min(minX, x); maxX = Math.max(maxX, x); minY = Math.min(minY, y);
     minZ = Math.min(minZ, z); maxZ = Math.max(maxZ, z);
   }
-  mesh.position.set(-(minX + maxX) / 2, -minY, -1.4 - (minZ + maxZ) / 2);
+  mesh.position.set(-(minX + maxX) / 2, -minY, -2.0 - (minZ + maxZ) / 2);
   for (const obj of [cylinders, frameBars]) if (obj) { mesh.remove(obj); obj.dispose(); }
   cylinders = new THREE.InstancedMesh(unitCylinder, cylMaterial, msg.vertices.length);
   frameBars = new THREE.InstancedMesh(unitCylinder, frameMaterial, Math.max(1, msg.frame.length));

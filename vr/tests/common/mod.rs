@@ -28,7 +28,9 @@ pub fn reconstructed(scene: &Scene, amplitudes: &[f64]) -> Vec<Geometry> {
         .iter()
         .map(|&a| {
             let frame = measure(scene, &designed(scene, a)).expect("the wall measures");
-            let g = rec.solve(&frame, &Options::default()).expect("the wall reconstructs");
+            let g = rec
+                .solve(&frame, &Options::default())
+                .expect("the wall reconstructs");
             assert!(g.converged, "the reconstruction of a {a} m bulge converged");
             g
         })
