@@ -65,8 +65,10 @@ try {
   await page.waitForFunction((s) => window.meshtwin.drawnSeq === s, seq, { timeout: 15000, polling: 'raf' });
   const waitedMs = Date.now() - t0;
   const xrFramesBefore = (await status()).xrFrames;
-  await page.waitForTimeout(300);
+  const settle0 = Date.now();
+  await page.waitForTimeout(500);
   const after = await status();
+  const settleSeconds = (Date.now() - settle0) / 1000;
 
   // The canvas alone (the panel and button hidden), as a person's screenshot.
   await page.evaluate(() => {
@@ -91,7 +93,7 @@ try {
     const mean = sum / n;
     return { width: img.width, height: img.height, mean, variance: sum2 / n - mean * mean, coloured: coloured / n };
   }, png.toString('base64'));
-  say({ step: 'done', waitedMs, xrFramesBefore, status: after, pixels, consoleErrors });
+  say({ step: 'done', waitedMs, xrFramesBefore, settleSeconds, status: after, pixels, consoleErrors });
 
   // The server goes away and comes back on the same port: the page reconnects by itself.
   const again = Number((await nextLine()).split(' ')[1]);

@@ -166,11 +166,14 @@ fn the_page_shows_the_live_mesh_in_an_emulated_headset() {
     println!(
         "webxr: update 2 publish to drawn-and-acknowledged {:.1} ms (server), publish to arrival \
          {:.1} ms (page clock), harness saw it after {} ms, {:?} until the harness's report; \
-         screenshot {}x{} variance {variance:.0}, {:.1}% member-coloured pixels: {}",
+         {:.0} XR frames/s; screenshot {}x{} variance {variance:.0}, {:.1}% member-coloured \
+         pixels: {}",
         shown.latency.as_secs_f64() * 1e3,
         s["lastLatencyMs"].as_f64().unwrap_or(f64::NAN),
         done["waitedMs"],
         wall_clock,
+        (s["xrFrames"].as_f64().unwrap() - done["xrFramesBefore"].as_f64().unwrap())
+            / done["settleSeconds"].as_f64().unwrap(),
         px["width"],
         px["height"],
         coloured * 100.0,
