@@ -55,6 +55,8 @@ const IDLE_POLL: Duration = Duration::from_millis(50);
 const FLUSH_POLL: Duration = Duration::from_millis(2);
 /// How many recent publish instants are kept to time the pages' `shown` replies.
 const SENT_HISTORY: usize = 64;
+/// Connections served at once (pages and plain requests); more are answered 503 and closed.
+pub const MAX_CONNECTIONS: usize = 64;
 
 /// A page's report that it drew an update.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -257,7 +259,26 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
     let mut workers: Vec<JoinHandle<()>> = Vec::new();
     while !shared.stop.load(Ordering::SeqCst) {
         match listener.accept() {
-            Ok((stream, peer)) => {
+            Ok((mut stream, peer)) => {
+                workers.retain(|h| !h.is_finished());
+                if workers.len() >= MAX_CONNECTIONS {
+                    tracing::warn!("{peer}: refused, {MAX_CONNECTIONS} connections already");
+                    // Read what the client sent first: closing on unread bytes resets the
+                    // connection, and the client would not see the answer. The acceptor
+                    // spends at most 100 ms on each refusal.
+                    let _ = stream.set_read_timeout(Some(Duration::from_millis(100)));
+                    let _ = stream.set_write_timeout(Some(Duration::from_millis(100)));
+                    let _ = std::io::Read::read(&mut stream, &mut [0u8; 4096]);
+                    let _ = http::respond(
+                        &mut stream,
+                        "503 Service Unavailable",
+                        "text/plain",
+                        b"too many connections\n",
+                        false,
+                    );
+                    let _ = stream.shutdown(std::net::Shutdown::Write);
+                    continue;
+                }
                 let s = shared.clone();
                 match std::thread::Builder::new()
                     .name("vr-conn".into())
@@ -266,7 +287,6 @@ fn accept_loop(listener: TcpListener, shared: Arc<Shared>) {
                     Ok(h) => workers.push(h),
                     Err(e) => tracing::warn!("cannot start a thread for {peer}: {e}"),
                 }
-                workers.retain(|h| !h.is_finished());
             }
             Err(e) if e.kind() == ErrorKind::WouldBlock => {
                 std::thread::sleep(Duration::from_millis(10))

@@ -267,3 +267,35 @@ fn shutdown_closes_the_pages_sockets_and_the_port() {
     }
     assert!(TcpStream::connect(addr).is_err(), "the port is closed");
 }
+
+#[test]
+fn connections_beyond_the_limit_are_refused_and_the_rest_still_served() {
+    let scene = wall();
+    let server = VrServer::start("127.0.0.1:0", scene.clone()).unwrap();
+    // Connections that never send a request hold their threads (up to the request timeout).
+    let idle: Vec<TcpStream> = (0..meshtwin_vr::MAX_CONNECTIONS)
+        .map(|_| TcpStream::connect(server.local_addr()).unwrap())
+        .collect();
+    let deadline = Instant::now() + Duration::from_secs(10);
+    let head = loop {
+        let (head, _) = http(&server, b"GET / HTTP/1.1\r\n\r\n");
+        if head.starts_with("HTTP/1.1 503") || Instant::now() > deadline {
+            break head;
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    };
+    assert!(head.starts_with("HTTP/1.1 503"), "{head}");
+    drop(idle);
+    let deadline = Instant::now() + Duration::from_secs(15);
+    loop {
+        let (head, _) = http(&server, b"GET / HTTP/1.1\r\n\r\n");
+        if head.starts_with("HTTP/1.1 200") {
+            break;
+        }
+        assert!(
+            Instant::now() < deadline,
+            "served again once the idle ones left: {head}"
+        );
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
