@@ -39,6 +39,11 @@ pub(crate) const ASSETS: &[(&str, &str, &[u8])] = &[
         include_bytes!("../web/vendor/three.core.js"),
     ),
     (
+        "/vendor/OrbitControls.js",
+        "text/javascript; charset=utf-8",
+        include_bytes!("../web/vendor/OrbitControls.js"),
+    ),
+    (
         "/vendor/three-LICENSE",
         "text/plain; charset=utf-8",
         include_bytes!("../web/vendor/three-LICENSE"),

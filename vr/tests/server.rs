@@ -201,6 +201,11 @@ fn http_serves_the_page_and_its_vendored_assets_and_refuses_the_rest() {
     );
     assert!(head.starts_with("HTTP/1.1 200") && head.contains("text/javascript"));
     assert!(String::from_utf8_lossy(&body).contains("from './three.core.js'"));
+    let (head, _) = http(
+        &server,
+        b"GET /vendor/OrbitControls.js HTTP/1.1\r\nHost: x\r\n\r\n",
+    );
+    assert!(head.starts_with("HTTP/1.1 200"), "{head}");
     let (head, body) = http(&server, b"HEAD /app.js HTTP/1.1\r\nHost: x\r\n\r\n");
     assert!(head.starts_with("HTTP/1.1 200") && body.is_empty());
     let (head, _) = http(&server, b"GET /../Cargo.toml HTTP/1.1\r\n\r\n");

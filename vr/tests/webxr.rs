@@ -233,6 +233,7 @@ fn the_vendored_three_is_the_pinned_npm_release() {
         ("three.module.js", "build/three.module.js"),
         ("three.core.js", "build/three.core.js"),
         ("three-LICENSE", "LICENSE"),
+        ("OrbitControls.js", "examples/jsm/controls/OrbitControls.js"),
     ] {
         let a = std::fs::read(root.join("web/vendor").join(vendored)).unwrap();
         let b = std::fs::read(npm.join(from)).unwrap();

@@ -1,6 +1,7 @@
 // meshtwin VR page: draws the live mesh sent by meshtwin-vr over a WebSocket
 // (`meshtwin/vr@1`: a topology, then geometry updates), on screen or in an immersive-vr session.
 import * as THREE from 'three';
+import { OrbitControls } from '/vendor/OrbitControls.js';
 
 const FORMAT = 'meshtwin/vr@1';
 const TUBE_RADIUS = 0.008; // metres: the drawn members (the real bands are 60 mm wide strips)
@@ -45,7 +46,11 @@ const scene = new THREE.Scene();
 scene.background = new THREE.Color(0x1d2024);
 const camera = new THREE.PerspectiveCamera(55, window.innerWidth / window.innerHeight, 0.02, 50);
 camera.position.set(0, 1.2, 1.2);
-camera.lookAt(0, 0.9, -2.0);
+// On screen: drag to orbit, wheel to zoom, around the mesh's middle (the headset's pose
+// replaces the camera's while presenting).
+const controls = new OrbitControls(camera, renderer.domElement);
+controls.target.set(0, 0.9, -2.0);
+controls.update();
 scene.add(new THREE.HemisphereLight(0xffffff, 0x404050, 2.2));
 const sun = new THREE.DirectionalLight(0xffffff, 1.6);
 sun.position.set(2, 4, 3);
