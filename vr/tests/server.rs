@@ -120,11 +120,12 @@ fn a_client_that_does_not_read_never_blocks_the_publisher_and_gets_the_latest() 
     let geometries: Vec<_> = (0..4)
         .map(|k| common::designed(&scene, 0.03 * k as f64))
         .collect();
-    // About 25 kB an update: 400 of them are far more than the socket buffers hold, so a
+    // About 18 kB an update: 1000 of them (18 MB) are far more than the socket buffers hold
+    // (on this machine about 250 updates fit in the kernel's send and receive buffers), so a
     // publisher that wrote to the client itself would stall here.
     let (done, finished) = mpsc::channel();
     let publisher = std::thread::spawn(move || {
-        for k in 0..400 {
+        for k in 0..1000 {
             server.publish(&geometries[k % 4]).unwrap();
         }
         done.send(()).unwrap();
@@ -132,18 +133,22 @@ fn a_client_that_does_not_read_never_blocks_the_publisher_and_gets_the_latest() 
     });
     finished
         .recv_timeout(Duration::from_secs(30))
-        .expect("400 publishes finished while the client read nothing");
+        .expect("1000 publishes finished while the client read nothing");
     let server = publisher.join().unwrap();
     let mut seqs = Vec::new();
     assert_eq!(next_json(&mut idle)["kind"], "topology");
-    while seqs.last() != Some(&400) {
+    while seqs.last() != Some(&1000) {
         let g = next_json(&mut idle);
         seqs.push(g["seq"].as_u64().unwrap());
     }
     assert!(seqs.windows(2).all(|w| w[0] < w[1]), "in order: {seqs:?}");
     assert!(
-        seqs.len() < 400,
+        seqs.len() < 1000,
         "old states were skipped: {} sent",
+        seqs.len()
+    );
+    println!(
+        "a client that read nothing during 1000 publishes then received {} of them",
         seqs.len()
     );
     drop(server);
