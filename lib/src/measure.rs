@@ -34,14 +34,15 @@ fn member_state(points: &[[f64; 3]], kinds: &[SegmentKind], m: V3) -> ([f64; 2],
             spans[s] += (v3(points[j + 1]) - v3(points[j])).norm();
         }
     }
+    // A span turns by every joint it touches: the joints inside it and the two where the
+    // rigid parts (cylinder, guide) clamp it, so its turning is the relative rotation of its
+    // clamps, as `MemberLayout::joint_angles` lays a sensed turning out.
     for j in 1..kinds.len() {
         let e1 = v3(points[j]) - v3(points[j - 1]);
         let e2 = v3(points[j + 1]) - v3(points[j]);
         let angle = m.dot(&e1.cross(&e2)).atan2(e1.dot(&e2));
-        for k in [kinds[j - 1], kinds[j]] {
-            if let Some(s) = side(k) {
-                turning[s] += 0.5 * angle;
-            }
+        if let Some(s) = side(kinds[j - 1]).or(side(kinds[j])) {
+            turning[s] += angle;
         }
     }
     (spans, turning)
@@ -167,4 +168,35 @@ pub fn displaced(scene: &Scene, offset: impl Fn([f64; 3]) -> f64) -> Result<Geom
         converged: true,
         ..Default::default()
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::module::ModuleParams;
+
+    /// A member laid out with the turning angles sensing gives reads those angles back, for
+    /// the paper's six-point polyline and for refined spans.
+    #[test]
+    fn measured_turning_is_the_laid_out_turning() {
+        for segments in [1, 3] {
+            let p = ModuleParams {
+                segments,
+                ..Default::default()
+            };
+            let layout = p.layout(0.1, 0.14);
+            let (ta, tb) = (0.3, -0.2);
+            let pts: Vec<[f64; 3]> = layout
+                .planar_points(&layout.joint_angles(ta, tb))
+                .iter()
+                .map(|q| [q[0], q[1], 0.0])
+                .collect();
+            let kinds: Vec<SegmentKind> = layout.segments.iter().map(|s| s.0).collect();
+            // The bending-plane normal for a bulge toward +y along +x: m = y x x = -z.
+            let (spans, turning) = member_state(&pts, &kinds, V3::new(0.0, 0.0, -1.0));
+            assert!((turning[0] - ta).abs() < 1e-12, "{segments}: {turning:?}");
+            assert!((turning[1] - tb).abs() < 1e-12, "{segments}: {turning:?}");
+            assert!((spans[0] - 0.1).abs() < 1e-12 && (spans[1] - 0.14).abs() < 1e-12);
+        }
+    }
 }
