@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use clap::{Args, ValueEnum};
-use meshtwin_mirror::net::{Mode, NetConfig};
+use meshtwin_mirror::net::{Credentials, Mode, NetConfig, TlsFiles};
 
 /// The Zenoh mode of a studio's session.
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -36,7 +36,28 @@ pub struct NetArgs {
     /// flags above override it.
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
+    /// TLS: the certificate authority (PEM) every studio's certificate chains to. With
+    /// --tls-cert and --tls-key: `tls/...` endpoints use mutual TLS.
+    #[arg(long, value_name = "FILE", requires_all = ["tls_cert", "tls_key"])]
+    pub tls_ca: Option<PathBuf>,
+    /// TLS: this studio's certificate (PEM).
+    #[arg(long, value_name = "FILE", requires = "tls_ca")]
+    pub tls_cert: Option<PathBuf>,
+    /// TLS: this studio's private key (PEM).
+    #[arg(long, value_name = "FILE", requires = "tls_ca")]
+    pub tls_key: Option<PathBuf>,
+    /// The Zenoh login to present when connecting; the password is read from the
+    /// MESHTWIN_ZENOH_PASSWORD environment variable (never from the command line).
+    #[arg(long, value_name = "USER")]
+    pub zenoh_user: Option<String>,
+    /// A `user:password` file (one a line) that logins to this studio's listeners are
+    /// checked against.
+    #[arg(long, value_name = "FILE")]
+    pub users_file: Option<PathBuf>,
 }
+
+/// The environment variable the password of --zenoh-user is read from.
+pub const PASSWORD_VAR: &str = "MESHTWIN_ZENOH_PASSWORD";
 
 impl NetArgs {
     /// The library's network configuration.
@@ -51,6 +72,21 @@ impl NetArgs {
             connect: self.connect.clone(),
             multicast_scouting: self.multicast_scouting,
             file: self.zenoh_config.clone(),
+            tls: match (&self.tls_ca, &self.tls_cert, &self.tls_key) {
+                (Some(ca), Some(cert), Some(key)) => Some(TlsFiles {
+                    root_ca: ca.clone(),
+                    certificate: cert.clone(),
+                    private_key: key.clone(),
+                }),
+                _ => None,
+            },
+            // A missing password is left empty: the library refuses the login with a clear
+            // error when the session opens.
+            credentials: self.zenoh_user.as_ref().map(|user| Credentials {
+                user: user.clone(),
+                password: std::env::var(PASSWORD_VAR).unwrap_or_default(),
+            }),
+            users_file: self.users_file.clone(),
         }
     }
 }

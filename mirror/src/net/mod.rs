@@ -12,7 +12,7 @@ mod local;
 mod remote;
 pub mod wire;
 
-pub use config::{Mode, NetConfig};
+pub use config::{Credentials, Mode, NetConfig, TlsFiles};
 pub use keys::{Kind, StudioKey};
 pub use local::{LocalStudio, Published};
 pub use remote::{Inbox, Message, Presence, PresenceEvent, RemoteStudio};
