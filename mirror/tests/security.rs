@@ -45,8 +45,8 @@ struct Pki {
 /// written as `<stem>.pem` / `<stem>.key`.
 fn issue(dir: &Path, stem: &str, name: &str, issuer: &Issuer<'_, KeyPair>) {
     let key = KeyPair::generate().unwrap();
-    let mut p = CertificateParams::new(vec!["localhost".to_string(), "127.0.0.1".to_string()])
-        .unwrap();
+    let mut p =
+        CertificateParams::new(vec!["localhost".to_string(), "127.0.0.1".to_string()]).unwrap();
     p.distinguished_name.push(DnType::CommonName, name);
     p.key_usages = vec![KeyUsagePurpose::DigitalSignature];
     p.extended_key_usages = vec![
@@ -230,15 +230,24 @@ fn scenario(acl: bool) -> Observed {
     let kb = StudioKey::new("studio-b", "wall").unwrap();
     let kc = StudioKey::new("studio-c", "wall").unwrap();
     let a = LocalStudio::open(&sa, ka.clone(), &scene).unwrap();
-    let a_sub_a = sa.declare_subscriber("meshtwin/studio-a/**").wait().unwrap();
-    let a_sub_b = sa.declare_subscriber("meshtwin/studio-b/**").wait().unwrap();
+    let a_sub_a = sa
+        .declare_subscriber("meshtwin/studio-a/**")
+        .wait()
+        .unwrap();
+    let a_sub_b = sa
+        .declare_subscriber("meshtwin/studio-b/**")
+        .wait()
+        .unwrap();
     let a_watch = Presence::watch(&sa).unwrap();
 
     // B mirrors A, and publishes its own presence (declared after its subscriptions).
     let sb = studio_b(&pki, port);
     let remote = RemoteStudio::join(&sb, ka.clone(), WAIT).unwrap();
     let inbox = remote.frames().unwrap();
-    let b_sub = sb.declare_subscriber("meshtwin/studio-a/**").wait().unwrap();
+    let b_sub = sb
+        .declare_subscriber("meshtwin/studio-a/**")
+        .wait()
+        .unwrap();
     let _b = LocalStudio::open(&sb, kb.clone(), &scene).unwrap();
     a_watch.wait_for(&kb, WAIT).unwrap();
 
@@ -249,7 +258,10 @@ fn scenario(acl: bool) -> Observed {
         login("studio-c", "pw-c-44d0"),
     )
     .expect("C's TLS and login are valid: it connects");
-    let c_sub = sc.declare_subscriber("meshtwin/studio-a/**").wait().unwrap();
+    let c_sub = sc
+        .declare_subscriber("meshtwin/studio-a/**")
+        .wait()
+        .unwrap();
     let _c = LocalStudio::open(&sc, kc.clone(), &scene).unwrap();
     let c_present = a_watch
         .wait_for(&kc, if acl { QUIET } else { WAIT })
@@ -296,7 +308,9 @@ fn scenario(acl: bool) -> Observed {
     for _ in 0..MARKS {
         sc.put(&frames_key, "from-c").wait().unwrap();
         sb.put(&frames_key, "from-b").wait().unwrap();
-        sb.put(kb.key(net::Kind::Status), "from-b-own").wait().unwrap();
+        sb.put(kb.key(net::Kind::Status), "from-b-own")
+            .wait()
+            .unwrap();
         sa2.put(&status_key, "from-a-client").wait().unwrap();
     }
     let at_a = drain(&a_sub_a);
@@ -390,7 +404,10 @@ fn bad_certificates_and_logins_are_refused_at_connection() {
             "a server certificate the client does not trust",
             client(tls_port(port), Some(untrusted_server), ok_login()),
         ),
-        ("no TLS files at all", client(tls_port(port), None, ok_login())),
+        (
+            "no TLS files at all",
+            client(tls_port(port), None, ok_login()),
+        ),
         (
             "plain TCP to the TLS port",
             client(vec![format!("tcp/127.0.0.1:{port}")], None, ok_login()),

@@ -171,17 +171,21 @@ impl NetConfig {
                     set(&mut config, &format!("{tls_key}/{k}"), json.clone())?;
                 }
             }
-            set(&mut config, &format!("{tls_key}/enable_mtls"), "true".into())?;
+            set(
+                &mut config,
+                &format!("{tls_key}/enable_mtls"),
+                "true".into(),
+            )?;
         }
         if self.credentials.is_some() || self.users_file.is_some() {
             // The user/password block is set whole: Zenoh refuses a user without a password,
             // so the two cannot be set one after the other.
             let key = "transport/auth/usrpwd";
             let mut usrpwd = match config.get_json(key) {
-                Ok(json) => serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(
-                    &json,
-                )
-                .unwrap_or_default(),
+                Ok(json) => {
+                    serde_json::from_str::<serde_json::Map<String, serde_json::Value>>(&json)
+                        .unwrap_or_default()
+                }
                 Err(_) => serde_json::Map::new(),
             };
             if let Some(c) = &self.credentials {
@@ -196,7 +200,10 @@ impl NetConfig {
             if let Some(path) = &self.users_file {
                 check_readable("users file", path)?;
                 let s = path.to_str().ok_or_else(|| {
-                    MirrorError::Config(format!("users file {} is not a UTF-8 path", path.display()))
+                    MirrorError::Config(format!(
+                        "users file {} is not a UTF-8 path",
+                        path.display()
+                    ))
                 })?;
                 usrpwd.insert("dictionary_file".into(), s.into());
             }
@@ -281,7 +288,10 @@ mod tests {
         .to_zenoh()
         .unwrap_err()
         .to_string();
-        assert!(err.contains("TLS private key") && err.contains("absent.key"), "{err}");
+        assert!(
+            err.contains("TLS private key") && err.contains("absent.key"),
+            "{err}"
+        );
     }
 
     #[test]
@@ -341,6 +351,9 @@ mod tests {
         .to_zenoh()
         .unwrap_err()
         .to_string();
-        assert!(err.contains("users file") && err.contains("nobody.txt"), "{err}");
+        assert!(
+            err.contains("users file") && err.contains("nobody.txt"),
+            "{err}"
+        );
     }
 }
