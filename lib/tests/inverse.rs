@@ -383,3 +383,25 @@ fn outer_only_scenes_get_outer_readings() {
         assert!(rms < 3e-3, "analytic rms {rms}");
     }
 }
+
+#[test]
+fn a_framed_source_surface_closes_its_frame_sides() {
+    // The wall's top and side frame sides are the rigid frame, not modules: its surface takes
+    // them straight between their anchors, so the whole wall is covered.
+    let source = wall();
+    let flat = displaced(&source, |_| 0.0).unwrap();
+    let surface = target_from_geometry(&source, &flat, 4).unwrap();
+    let (w, h) = (1.8, 1.5);
+    assert!(
+        (surface.area() - w * h).abs() < 1e-6,
+        "area {} of a {w} x {h} wall",
+        surface.area()
+    );
+    // A geometry of another scene is refused with what is wrong, not a panic.
+    let mut wrong = flat.clone();
+    wrong.vertices.pop();
+    let err = target_from_geometry(&source, &wrong, 4)
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("vertices"), "{err}");
+}

@@ -3,8 +3,8 @@
 //! faithfully and how fast its mesh is mirrored.
 //!
 //! The roles are functions a separate process can run as well: [`run_source`] (studio A, any
-//! [`FrameSource`]) and [`run_mirror`] (studio B). Studio C, the actuated mesh, slots in as an
-//! [`ActuatedStudio`]; none exists until the inverse solve does, and the report says so.
+//! [`FrameSource`]), [`run_mirror`] (studio B) and [`run_actuated`] (studio C, any
+//! [`ActuatedStudio`], such as the simulated actuated mesh [`crate::studio::SimulatedActuated`]).
 
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
@@ -19,7 +19,8 @@ use crate::net::{
     self, Counts, LocalStudio, NetConfig, Presence, PresenceEvent, RemoteStudio, Status, StudioKey,
 };
 use crate::studio::{
-    ActuatedStudio, FrameSource, Percentiles, View, rms_distance, rms_vertex_distance,
+    ActuatedStudio, FrameSource, Percentiles, View, rms_distance, rms_surface_distance,
+    rms_vertex_distance,
 };
 
 /// How studio A paces its frames.
@@ -132,9 +133,41 @@ pub struct ActuatedConfig {
 pub struct ActuatedSummary {
     /// Geometries followed.
     pub frames: u64,
-    /// RMS distance of the achieved shapes from the followed geometries, over every member
-    /// polyline point of every frame, metres; `None` when none was comparable.
+    /// Geometries passed over because a newer one had come meanwhile (studio C follows the
+    /// latest shape, not a queue of old ones).
+    pub skipped: u64,
+    /// RMS distance from every member polyline point of the achieved shapes to the surface of
+    /// the geometries followed, metres; `None` when none was comparable.
     pub tracking_rms: Option<f64>,
+    /// RMS distance between the achieved shapes and the shapes the targets should give (the
+    /// inverse solve's prediction), over every member polyline point, metres: what the motors
+    /// and the sensors lose.
+    pub prediction_rms: Option<f64>,
+    /// RMS distance from the predicted shapes to the surface followed, metres: what the
+    /// retarget itself cannot reach.
+    pub fit_rms: Option<f64>,
+    /// Time from a geometry arriving to the achieved shape, seconds (retarget, drive, read).
+    pub follow_seconds: Vec<f64>,
+}
+
+/// Sums of squares and counts, for RMS figures pooled over frames.
+#[derive(Clone, Copy, Default)]
+struct Pooled {
+    sq: f64,
+    n: usize,
+}
+
+impl Pooled {
+    fn add(&mut self, rms: Option<f64>, weight: usize) {
+        if let Some(d) = rms {
+            self.sq += d * d * weight as f64;
+            self.n += weight;
+        }
+    }
+
+    fn rms(self) -> Option<f64> {
+        (self.n > 0).then(|| (self.sq / self.n as f64).sqrt())
+    }
 }
 
 /// Studio C: follows `config.follow`'s geometry: for each, asks `studio` for its target
@@ -152,29 +185,42 @@ pub fn run_actuated(
     let geometry = remote.geometry()?;
     let own = LocalStudio::open(session, config.own.clone(), studio.scene())?;
     let mut summary = ActuatedSummary::default();
-    let (mut sq, mut n) = (0.0, 0usize);
+    let (mut tracking, mut prediction, mut fit) =
+        (Pooled::default(), Pooled::default(), Pooled::default());
+    let finish = |mut s: ActuatedSummary, t: Pooled, p: Pooled, f: Pooled| {
+        s.tracking_rms = t.rms();
+        s.prediction_rms = p.rms();
+        s.fit_rms = f.rms();
+        s
+    };
     while !stop.load(Ordering::Relaxed) {
         while let Some(event) = presence.recv_timeout(Duration::ZERO)? {
             if event == PresenceEvent::Left(config.follow.clone()) {
-                summary.tracking_rms = (n > 0).then(|| (sq / n as f64).sqrt());
-                return Ok(summary);
+                return Ok(finish(summary, tracking, prediction, fit));
             }
         }
-        let Some(m) = geometry.recv_timeout(Duration::from_millis(50))? else {
+        let Some(mut m) = geometry.recv_timeout(Duration::from_millis(50))? else {
             continue;
         };
-        let targets = studio.retarget(&m.value)?;
+        while let Some(newer) = geometry.try_recv()? {
+            m = newer;
+            summary.skipped += 1;
+        }
+        let arrived = Instant::now();
+        let targets = studio.retarget(remote.scene(), &m.value)?;
         own.publish_targets(&targets, m.stamp.seq, m.stamp.frame_sent_ns)?;
         let achieved = studio.achieved()?;
-        if let Some(d) = rms_distance(&achieved, &m.value) {
-            let k: usize = achieved.members.iter().map(Vec::len).sum();
-            sq += d * d * k as f64;
-            n += k;
+        summary.follow_seconds.push(arrived.elapsed().as_secs_f64());
+        let k: usize = achieved.members.iter().map(Vec::len).sum();
+        tracking.add(rms_surface_distance(&achieved, remote.scene(), &m.value), k);
+        if let Some(p) = studio.predicted() {
+            prediction.add(rms_distance(&achieved, p), k);
+            let kp: usize = p.members.iter().map(Vec::len).sum();
+            fit.add(rms_surface_distance(p, remote.scene(), &m.value), kp);
         }
         summary.frames += 1;
     }
-    summary.tracking_rms = (n > 0).then(|| (sq / n as f64).sqrt());
-    Ok(summary)
+    Ok(finish(summary, tracking, prediction, fit))
 }
 
 /// One frame's journey, as studio A saw it.
@@ -338,9 +384,20 @@ pub struct DemoReport {
     pub mirror_rms_mm: Option<f64>,
     /// From a frame leaving A to B's geometry of it leaving B, milliseconds.
     pub latency_ms: Option<Percentiles>,
-    /// RMS distance of the shape actuated studio C reached from the geometry it followed,
-    /// millimetres; null without a studio C (none exists until the inverse solve of issue 4).
+    /// RMS distance from the shape actuated studio C reached (reconstructed from its own
+    /// sensors) to the surface of B's geometry it followed, over every member polyline point
+    /// of every shape it followed, millimetres; null without a studio C.
     pub actuated_tracking_rms_mm: Option<f64>,
+    /// Studio C's achieved shapes against the shapes its targets should give (the inverse
+    /// solve's prediction), millimetres: what its motors and sensors lose.
+    pub actuated_prediction_rms_mm: Option<f64>,
+    /// Studio C's predicted shapes against the surface followed, millimetres: what the
+    /// retarget onto its mesh cannot reach.
+    pub actuated_fit_rms_mm: Option<f64>,
+    /// Geometries studio C followed (it follows the latest, passing over older ones).
+    pub actuated_frames: u64,
+    /// Studio C's time from a geometry arriving to its mesh's shape read back, milliseconds.
+    pub actuated_follow_ms: Option<Percentiles>,
     /// What `mirror_rms_mm` compares against.
     pub mirror_reference: String,
     /// RMS distance between B's vertex centres and the designed surface the source sculpted,
@@ -470,7 +527,14 @@ impl Demo {
         let _ = session_b.close().wait();
         let (run, mirror) = (run?, mirror?);
         let mut report = report(source, &run, &mirror, &self.options)?;
-        report.actuated_tracking_rms_mm = actuated.and_then(|c| c.tracking_rms).map(|m| m * 1e3);
+        if let Some(c) = actuated {
+            let mm = |x: Option<f64>| x.map(|m| m * 1e3);
+            report.actuated_tracking_rms_mm = mm(c.tracking_rms);
+            report.actuated_prediction_rms_mm = mm(c.prediction_rms);
+            report.actuated_fit_rms_mm = mm(c.fit_rms);
+            report.actuated_frames = c.frames;
+            report.actuated_follow_ms = Percentiles::of(&c.follow_seconds).map(|p| p.scaled(1e3));
+        }
         Ok(report)
     }
 }
@@ -519,6 +583,10 @@ fn report(
         mirror_rms_mm: rms(mirror_sq, mirror_n),
         latency_ms: Percentiles::of(&latencies).map(|p| p.scaled(1e3)),
         actuated_tracking_rms_mm: None,
+        actuated_prediction_rms_mm: None,
+        actuated_fit_rms_mm: None,
+        actuated_frames: 0,
+        actuated_follow_ms: None,
         mirror_reference: "studio A's own reconstruction of the same frame".into(),
         designed_rms_mm: rms(designed_sq, designed_n),
         roundtrip_ms: Percentiles::of(&roundtrips).map(|p| p.scaled(1e3)),

@@ -4,12 +4,9 @@
 
 use std::process::Command;
 
-use meshtwin::generate::wall;
-use meshtwin::measure::measure;
-use meshtwin::{Frame, Geometry, Options, Reconstructor, Scene};
-use meshtwin_mirror::Result;
+use meshtwin::generate::{Grid, Sides, wall};
 use meshtwin_mirror::demo::{Demo, Pace};
-use meshtwin_mirror::studio::{ActuatedStudio, Sculptor};
+use meshtwin_mirror::studio::{ActuatedSimConfig, Sculptor, SimulatedActuated};
 
 #[test]
 fn studio_b_mirrors_every_frame_of_studio_a() {
@@ -38,52 +35,34 @@ fn studio_b_mirrors_every_frame_of_studio_a() {
     assert!(r.roundtrip_ms.unwrap().p50 >= lat.p50);
     assert!(r.bytes.frame > 1000.0 && r.bytes.geometry > r.bytes.frame);
     assert_eq!(r.actuated_tracking_rms_mm, None);
-}
-
-/// A test double for the studio C slot (not a studio C: the real one needs the inverse
-/// solve): a copy of the same wall whose actuators reach exactly the readings `measure`
-/// gives for the followed shape, reconstructed from them.
-struct SameWall {
-    scene: Scene,
-    rec: Reconstructor,
-    last: Option<Frame>,
-}
-
-impl ActuatedStudio for SameWall {
-    fn scene(&self) -> &Scene {
-        &self.scene
-    }
-
-    fn retarget(&mut self, geometry: &Geometry) -> Result<Frame> {
-        let mut f = measure(&self.scene, geometry)
-            .map_err(|e| meshtwin_mirror::MirrorError::mesh("retarget", e))?;
-        f.seq = Some(0);
-        self.last = Some(f.clone());
-        Ok(f)
-    }
-
-    fn achieved(&mut self) -> Result<Geometry> {
-        let f = self.last.as_ref().expect("targets first");
-        self.rec
-            .solve(f, &Options::default())
-            .map_err(|e| meshtwin_mirror::MirrorError::mesh("achieved", e))
-    }
+    assert_eq!(r.actuated_frames, 0);
 }
 
 #[test]
-fn an_actuated_studio_slots_in_and_its_tracking_is_reported() {
-    let mut source = Sculptor::new(wall(), 4, 20.0, 0.08).unwrap();
+fn an_actuated_studio_of_another_topology_follows_by_retargeting() {
+    // Studio C: a 6 x 5 grid 36 cm apart (49 T-Modules, every one actuated, in the mesh
+    // simulator: the firmware's own controllers on motors with backlash and stiction, read
+    // back through the ladders), following B's reconstruction of A's 54-module wall.
+    let mut g = Grid::new(6, 5, 0.36, Sides::WALL);
+    g.frame_edges_are_rigid = true;
+    let c = SimulatedActuated::new(g.build().unwrap(), ActuatedSimConfig::default()).unwrap();
+    let mut source = Sculptor::new(wall(), 3, 2.0, 0.08).unwrap();
     let demo = Demo::new("wall", Pace::Lockstep).unwrap();
-    let c = SameWall {
-        scene: wall(),
-        rec: Reconstructor::new(wall()),
-        last: None,
-    };
     let r = demo.run(&mut source, None, Some(Box::new(c))).unwrap();
-    assert_eq!(r.reconstructed, 4);
-    let t = r.actuated_tracking_rms_mm.expect("studio C reported");
-    // Measuring a reconstruction and reconstructing that again lands near where it started.
-    assert!(t.is_finite() && t < 10.0, "tracking RMS {t} mm");
+    assert_eq!(r.reconstructed, 3);
+    assert!(r.actuated_frames >= 1, "{r:?}");
+    let tracking = r.actuated_tracking_rms_mm.expect("studio C reported");
+    let prediction = r.actuated_prediction_rms_mm.unwrap();
+    let fit = r.actuated_fit_rms_mm.unwrap();
+    // The bulge is 8 cm: a mesh that did not follow would be centimetres off B's surface.
+    assert!(tracking.is_finite() && tracking < 15.0, "{r:?}");
+    // The motors stop within a ladder cell of their targets; the shape read back from C's
+    // 2 mm cells lands about as near the inverse's prediction as B's reconstruction (from A's
+    // 2 mm cells) lands near A's designed surface: the same ladder effect.
+    let designed = r.designed_rms_mm.unwrap();
+    assert!(prediction < 2.0 * designed + 5.0, "{r:?}");
+    assert!(fit <= tracking + 10.0, "{r:?}");
+    assert!(r.actuated_follow_ms.unwrap().p50 > 0.0);
 }
 
 #[test]
@@ -92,8 +71,17 @@ fn the_demo_command_prints_and_writes_its_figures() {
     let json = dir.path().join("demo.json");
     let rrd = dir.path().join("demo.rrd");
     let mut cmd = Command::new(env!("CARGO_BIN_EXE_meshtwin"));
-    cmd.args(["demo", "--frames", "4", "--rate", "20", "--json"])
-        .arg(&json);
+    cmd.args([
+        "demo",
+        "--frames",
+        "4",
+        "--rate",
+        "20",
+        "--vr",
+        "127.0.0.1:0",
+        "--json",
+    ])
+    .arg(&json);
     if cfg!(feature = "rerun") {
         cmd.arg("--rrd").arg(&rrd);
     }
@@ -103,13 +91,17 @@ fn the_demo_command_prints_and_writes_its_figures() {
         "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let status = String::from_utf8_lossy(&out.stderr);
+    assert!(status.contains("WebXR page: http://127.0.0.1:"), "{status}");
     let text = std::fs::read_to_string(&json).unwrap();
     let v: serde_json::Value = serde_json::from_str(&text).unwrap();
     assert_eq!(v["frames"], 4);
     assert!(v["mirror_rms_mm"].as_f64().unwrap() < 1e-6);
     assert!(v["latency_ms"]["p50"].as_f64().unwrap() > 0.0);
     assert!(v["latency_ms"]["p99"].as_f64().unwrap() > 0.0);
-    assert!(v["actuated_tracking_rms_mm"].is_null());
+    // Studio C (by default a grid of another topology) followed and reported.
+    assert!(v["actuated_tracking_rms_mm"].as_f64().unwrap() > 0.0);
+    assert!(v["actuated_frames"].as_u64().unwrap() >= 1);
     // The same figures on stdout.
     let printed: serde_json::Value =
         serde_json::from_str(String::from_utf8_lossy(&out.stdout).trim()).unwrap();

@@ -345,11 +345,37 @@ pub fn target_from_geometry(
             ),
         ));
     }
-    let edges = scene.topology().edge_vertices();
+    if geometry.vertices.len() != scene.vertices.len() {
+        return Err(Error::invalid(
+            "source geometry",
+            format!(
+                "has {} vertices; the source scene has {}",
+                geometry.vertices.len(),
+                scene.vertices.len()
+            ),
+        ));
+    }
+    // Frame sides (anchors joined by the rigid frame, not modules) are straight between
+    // their anchors.
+    let topo = scene.topology();
+    let mut edges = topo.edge_vertices();
+    let mut members = geometry.members.clone();
+    let mut framed = std::collections::HashSet::new();
+    for (f, face) in topo.faces().iter().enumerate() {
+        for (s, side) in topo.face_edges(f).iter().enumerate() {
+            let (a, b) = (face[s], face[(s + 1) % 4]);
+            if side.is_none() && framed.insert((a.min(b), a.max(b))) {
+                let (p, q) = (geometry.vertices[a], geometry.vertices[b]);
+                let mid = [0, 1, 2].map(|c| 0.5 * (p[c] + q[c]));
+                edges.push([a, b]);
+                members.push(vec![p, mid, q]);
+            }
+        }
+    }
     let surface = Surface::build(&Net {
         edges: &edges,
-        faces: scene.topology().faces(),
-        members: &geometry.members,
+        faces: topo.faces(),
+        members: &members,
     })?;
     let mesh = surface.tessellate(density)?;
     TargetMesh::new(

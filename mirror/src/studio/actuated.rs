@@ -1,24 +1,275 @@
 //! Studio C: an actuated mesh that follows another studio's geometry.
 
-use meshtwin::{Frame, Geometry, Scene};
+use std::time::{Duration, Instant};
 
-use crate::error::Result;
+use meshtwin::inverse::{InverseOptions, retarget};
+use meshtwin::measure::{displaced, measure};
+use meshtwin::{Frame, Geometry, Options, Reading, Reconstructor, Scene, Sensors, Solver};
+use meshtwin_bridge::{
+    Bridge, BridgeConfig, PipeEnd, SimRelay, mesh_of_scene, pipe, start_sim_with_source,
+    targets_from_reading,
+};
+use meshtwin_firmware::packet::ModuleKind;
+use meshtwin_meshsim::SimConfig;
+
+use crate::error::{MirrorError, Result};
 
 /// An actuated studio: given the geometry another studio's mesh has, it computes the band
-/// extensions that make its own mesh take that shape (the inverse solve of issue 4), drives
+/// extensions that make its own mesh take that shape (the inverse solve's retarget), drives
 /// its actuators to them, and reports the shape its mesh reached.
-///
-/// The demo has a slot for one; until the inverse solve exists none is built, and the demo
-/// reports `actuated_tracking_rms_mm` as null rather than a made-up figure.
 pub trait ActuatedStudio: Send {
     /// The scene of this studio's own mesh (published as its topology).
     fn scene(&self) -> &Scene;
 
     /// The target readings (band extensions, a `meshtwin/frame@1`) for this studio's mesh to
-    /// take `geometry`, published under `meshtwin/<studio>/<mesh>/targets`.
-    fn retarget(&mut self, geometry: &Geometry) -> Result<Frame>;
+    /// take `geometry`, the shape of a mesh of scene `source` (another topology or size is
+    /// fine), published under `meshtwin/<studio>/<mesh>/targets`.
+    fn retarget(&mut self, source: &Scene, geometry: &Geometry) -> Result<Frame>;
 
     /// The shape the actuated mesh reached after the last targets, reconstructed from its own
     /// sensors; compared with the geometry it was asked to follow.
     fn achieved(&mut self) -> Result<Geometry>;
+
+    /// The shape the last targets should give (the inverse solve's prediction), if known.
+    fn predicted(&self) -> Option<&Geometry> {
+        None
+    }
+}
+
+/// Settings of a [`SimulatedActuated`] studio.
+#[derive(Clone, Debug)]
+pub struct ActuatedSimConfig {
+    /// The mesh simulation (UART rate, noise, the band motors' speed, backlash, stiction).
+    pub sim: SimConfig,
+    /// The inverse solve's options.
+    pub inverse: InverseOptions,
+    /// Options of the reconstruction from the mesh's own sensors.
+    pub reconstruct: Options,
+    /// Longest time the motors get to reach one set of targets before the shape is read.
+    pub settle: Duration,
+    /// Every sensed band within this of its target counts as reached, metres (one ladder
+    /// cell and a little: the sensors read in 2 mm cells).
+    pub reached: f64,
+    /// The modules' own safe-stop timeout for one set of targets, milliseconds.
+    pub target_timeout_ms: u16,
+}
+
+impl Default for ActuatedSimConfig {
+    fn default() -> Self {
+        ActuatedSimConfig {
+            sim: SimConfig::default(),
+            inverse: InverseOptions {
+                check_cold: false,
+                ..InverseOptions::default()
+            },
+            reconstruct: Options::for_solver(Solver::Fast),
+            settle: Duration::from_secs(2),
+            reached: 0.0025,
+            target_timeout_ms: 10_000,
+        }
+    }
+}
+
+/// What a [`SimulatedActuated`] studio did so far.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct ActuatedCounts {
+    /// Sets of targets computed and sent.
+    pub retargets: u64,
+    /// Target commands acknowledged by modules.
+    pub targets_acked: u64,
+    /// Target commands refused or unanswered.
+    pub targets_failed: u64,
+    /// Times the motors did not reach every target within the settle time.
+    pub not_settled: u64,
+    /// RMS, over every band of the last achieved shape, of reading minus target, metres.
+    pub band_error_rms: f64,
+    /// Seconds spent in the inverse solve, in total.
+    pub inverse_seconds: f64,
+}
+
+/// A simulated actuated mesh: the scene's T-Modules, every one actuated, run by the firmware
+/// logic in the mesh simulator (band motors with a speed limit, backlash and stiction, each
+/// driven closed-loop by the module's own controller on its own ladder readings), reached
+/// over the bridge's protocol on an in-memory link. Targets come from retargeting the
+/// followed geometry onto this scene; the shape reached is reconstructed from the mesh's own
+/// sensor readings.
+pub struct SimulatedActuated {
+    scene: Scene,
+    config: ActuatedSimConfig,
+    // Dropped after the bridge (fields drop in order): the simulation stops last.
+    bridge: Bridge<PipeEnd>,
+    _sim: SimRelay,
+    order: Vec<u64>,
+    sensors: Sensors,
+    reconstructor: Reconstructor,
+    targets: Option<Frame>,
+    predicted: Option<Geometry>,
+    counts: ActuatedCounts,
+}
+
+impl SimulatedActuated {
+    /// Starts the simulated mesh of `scene` (relay on edge 0), its bands at rest (the
+    /// readings of the scene's own start geometry), and enumerates it.
+    pub fn new(scene: Scene, config: ActuatedSimConfig) -> Result<Self> {
+        let rest = displaced(&scene, |_| 0.0)
+            .and_then(|g| measure(&scene, &g))
+            .map_err(|e| MirrorError::mesh("studio C's rest readings", e))?;
+        let bands: Vec<[f64; 4]> = rest
+            .edges
+            .iter()
+            .map(|r| match r {
+                Some(Reading::Bands { outer, inner }) => {
+                    let i = inner.unwrap_or(*outer);
+                    [outer[0], i[0], outer[1], i[1]]
+                }
+                _ => [0.05; 4],
+            })
+            .collect();
+        let mut mesh = mesh_of_scene(scene.topology(), 0);
+        for m in &mut mesh.modules {
+            m.kind = ModuleKind::Actuated;
+        }
+        let order: Vec<u64> = mesh.modules.iter().map(|m| m.id).collect();
+        let (host, relay) = pipe();
+        let sim = start_sim_with_source(
+            mesh,
+            config.sim.clone(),
+            relay,
+            Some(Box::new(move || {
+                Box::new(move |i: usize, _id: u64, _t: f64| {
+                    bands.get(i).copied().unwrap_or([0.05; 4])
+                })
+            })),
+        )
+        .map_err(|e| MirrorError::Source(format!("studio C's simulated mesh: {e}")))?;
+        let bridge = Bridge::connect(
+            host,
+            BridgeConfig {
+                check_interval_us: None,
+                baud: config.sim.baud,
+                ..BridgeConfig::default()
+            },
+        )
+        .map_err(|e| MirrorError::Source(format!("studio C's mesh did not answer: {e}")))?;
+        if bridge.map().modules.len() != order.len() {
+            return Err(MirrorError::Source(format!(
+                "studio C enumerated {} of its {} modules",
+                bridge.map().modules.len(),
+                order.len()
+            )));
+        }
+        let sensors = scene.sensors;
+        Ok(SimulatedActuated {
+            reconstructor: Reconstructor::new(scene.clone()),
+            scene,
+            config,
+            bridge,
+            _sim: sim,
+            order,
+            sensors,
+            targets: None,
+            predicted: None,
+            counts: ActuatedCounts::default(),
+        })
+    }
+
+    /// What it did so far.
+    pub fn counts(&self) -> ActuatedCounts {
+        self.counts
+    }
+
+    /// Largest and RMS difference between the sensed bands of `frame` and the targets,
+    /// metres, over the bands both have.
+    fn band_error(&self, frame: &Frame) -> Option<(f64, f64)> {
+        let targets = self.targets.as_ref()?;
+        let (mut max, mut sq, mut n) = (0.0f64, 0.0, 0usize);
+        for (got, want) in frame.edges.iter().zip(&targets.edges) {
+            let (
+                Some(Reading::Bands { outer, inner }),
+                Some(Reading::Bands {
+                    outer: to,
+                    inner: ti,
+                }),
+            ) = (got, want)
+            else {
+                continue;
+            };
+            let mut pairs: Vec<(f64, f64)> =
+                outer.iter().copied().zip(to.iter().copied()).collect();
+            if let (Some(i), Some(t)) = (inner, ti) {
+                pairs.extend(i.iter().copied().zip(t.iter().copied()));
+            }
+            for (a, b) in pairs {
+                max = max.max((a - b).abs());
+                sq += (a - b) * (a - b);
+                n += 1;
+            }
+        }
+        (n > 0).then(|| (max, (sq / n as f64).sqrt()))
+    }
+}
+
+impl ActuatedStudio for SimulatedActuated {
+    fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    fn retarget(&mut self, source: &Scene, geometry: &Geometry) -> Result<Frame> {
+        let started = Instant::now();
+        let inv = retarget(&self.scene, source, geometry, &self.config.inverse)
+            .map_err(|e| MirrorError::mesh("studio C's retarget", e))?;
+        self.counts.inverse_seconds += started.elapsed().as_secs_f64();
+        self.counts.retargets += 1;
+        for (k, reading) in inv.frame.edges.iter().enumerate() {
+            let Some(t) = reading
+                .as_ref()
+                .and_then(|r| targets_from_reading(r, self.config.target_timeout_ms))
+            else {
+                continue;
+            };
+            match self
+                .bridge
+                .set_targets(self.order[k], t)
+                .map_err(|e| MirrorError::Source(format!("studio C's mesh: {e}")))?
+            {
+                Ok(()) => self.counts.targets_acked += 1,
+                Err(why) => {
+                    tracing::warn!("studio C: edge {k}: {why}");
+                    self.counts.targets_failed += 1;
+                }
+            }
+        }
+        self.targets = Some(inv.frame.clone());
+        self.predicted = Some(inv.geometry);
+        Ok(inv.frame)
+    }
+
+    fn achieved(&mut self) -> Result<Geometry> {
+        let deadline = Instant::now() + self.config.settle;
+        let frame = loop {
+            let f = self
+                .bridge
+                .next_frame(&self.order, self.sensors)
+                .map_err(|e| MirrorError::Source(format!("studio C's mesh: {e}")))?;
+            let error = self.band_error(&f.frame);
+            let reached =
+                f.missing == 0 && error.is_some_and(|(max, _)| max <= self.config.reached);
+            if reached || Instant::now() >= deadline {
+                if !reached {
+                    self.counts.not_settled += 1;
+                }
+                if let Some((_, rms)) = error {
+                    self.counts.band_error_rms = rms;
+                }
+                break f.frame;
+            }
+        };
+        self.reconstructor
+            .solve(&frame, &self.config.reconstruct)
+            .map_err(|e| MirrorError::mesh("studio C's reconstruction", e))
+    }
+
+    fn predicted(&self) -> Option<&Geometry> {
+        self.predicted.as_ref()
+    }
 }

@@ -1,6 +1,7 @@
 //! The figures that compare two studios' geometries and summarise latencies.
 
-use meshtwin::Geometry;
+use meshtwin::inverse::{Bvh, target_from_geometry};
+use meshtwin::{Geometry, Scene};
 use serde::Serialize;
 
 /// Root mean square distance between corresponding member polyline points (vertex centres
@@ -36,6 +37,21 @@ pub fn rms_vertex_distance(a: &Geometry, b: &Geometry) -> Option<f64> {
         .map(|(p, q)| (0..3).map(|c| (p[c] - q[c]).powi(2)).sum::<f64>())
         .sum();
     Some((sum / a.vertices.len() as f64).sqrt())
+}
+
+/// Root mean square distance from every member polyline point of `a` to the surface of
+/// `b`, a geometry of `b_scene` (its Coons patches, 6 samples a face side), in metres: the
+/// comparison of two meshes of different topology or size. `None` when `b` has no surface.
+pub fn rms_surface_distance(a: &Geometry, b_scene: &Scene, b: &Geometry) -> Option<f64> {
+    let surface = target_from_geometry(b_scene, b, 6).ok()?;
+    let bvh = Bvh::new(&surface);
+    let (mut sum, mut n) = (0.0, 0usize);
+    for p in a.members.iter().flatten() {
+        let d = bvh.closest(*p).distance;
+        sum += d * d;
+        n += 1;
+    }
+    (n > 0).then(|| (sum / n as f64).sqrt())
 }
 
 /// The median, 99th percentile and largest of a set of samples (nearest rank).
