@@ -12,6 +12,7 @@ use meshtwin_bridge::{
 use meshtwin_firmware::packet::ModuleKind;
 use meshtwin_meshsim::SimConfig;
 
+use super::serial::module_bands;
 use crate::error::{MirrorError, Result};
 
 /// An actuated studio: given the geometry another studio's mesh has, it computes the band
@@ -114,17 +115,7 @@ impl SimulatedActuated {
         let rest = displaced(&scene, |_| 0.0)
             .and_then(|g| measure(&scene, &g))
             .map_err(|e| MirrorError::mesh("studio C's rest readings", e))?;
-        let bands: Vec<[f64; 4]> = rest
-            .edges
-            .iter()
-            .map(|r| match r {
-                Some(Reading::Bands { outer, inner }) => {
-                    let i = inner.unwrap_or(*outer);
-                    [outer[0], i[0], outer[1], i[1]]
-                }
-                _ => [0.05; 4],
-            })
-            .collect();
+        let bands = module_bands(&rest, 0.05);
         let mut mesh = mesh_of_scene(scene.topology(), 0);
         for m in &mut mesh.modules {
             m.kind = ModuleKind::Actuated;

@@ -19,6 +19,23 @@ use crate::error::{MirrorError, Result};
 /// A boxed link, so that sources over different kinds of link are one type.
 type BoxedLink = Box<dyn Link + Send>;
 
+/// Each module's four band extensions in the mesh simulator's order (outer a, inner a, outer b,
+/// inner b) from a frame of one module per edge: an outer-only reading gives its outer bands for
+/// the inner ones too, a module with no band reading `fallback` on every band.
+pub(crate) fn module_bands(frame: &Frame, fallback: f64) -> Vec<[f64; 4]> {
+    frame
+        .edges
+        .iter()
+        .map(|r| match r {
+            Some(Reading::Bands { outer, inner }) => {
+                let i = inner.unwrap_or(*outer);
+                [outer[0], i[0], outer[1], i[1]]
+            }
+            _ => [fallback; 4],
+        })
+        .collect()
+}
+
 /// Time the simulated mesh's ladders get to settle on a new shape before it is read.
 const SETTLE: Duration = Duration::from_millis(15);
 
@@ -76,18 +93,7 @@ impl SerialSource {
         for k in 0..frames.max(1) {
             let f = measure(&scene, &sculptor.designed_at(k)?)
                 .map_err(|e| MirrorError::mesh(format!("measuring frame {k}"), e))?;
-            bands.push(
-                f.edges
-                    .iter()
-                    .map(|r| match r {
-                        Some(Reading::Bands { outer, inner }) => {
-                            let i = inner.unwrap_or(*outer);
-                            [outer[0], i[0], outer[1], i[1]]
-                        }
-                        _ => [0.0; 4],
-                    })
-                    .collect(),
-            );
+            bands.push(module_bands(&f, 0.0));
         }
         let current = Arc::new(AtomicUsize::new(0));
         let now = Arc::clone(&current);
