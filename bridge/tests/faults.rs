@@ -13,8 +13,8 @@ use meshtwin::generate::{Grid, Sides};
 use meshtwin::{Reading, Scene, Sensors};
 use meshtwin_bridge::{
     Bridge, BridgeConfig, Fault, Link, LinkEvent, MatchOptions, Mismatch, Notice, PipeEnd,
-    ReopenPolicy, ReopeningLink, SerialLink, SimRelay, SourceFactory, SweepFrame, check_cabling,
-    match_topology, mesh_of_scene, pipe, start_sim_relay_at, start_sim_with_source,
+    ReopenPolicy, ReopeningLink, SerialLink, SimRelay, SourceFactory, SweepFrame, TopologyMatch,
+    check_cabling, match_topology, mesh_of_scene, pipe, start_sim_relay_at, start_sim_with_source,
 };
 use meshtwin_meshsim::{SimConfig, Topology};
 
@@ -126,21 +126,48 @@ fn frames_until<L: Link>(
     panic!("condition not reached in {limit_s} s: {:?}", b.stats());
 }
 
+/// A bridge's mesh matched to the scene by cabling (exactly), then a clean stream past two
+/// health checks: every frame complete.
+struct Clean {
+    m: TopologyMatch,
+    order: Vec<u64>,
+    reversed: Vec<bool>,
+    sweeps: BTreeSet<u16>,
+    frames: Vec<SweepFrame>,
+}
+
+fn match_and_stream<L: Link>(b: &mut Bridge<L>, scene: &Scene) -> Clean {
+    let m = match_topology(b.map(), scene, MatchOptions::default());
+    assert!(m.is_exact(), "{:?}", m.mismatches);
+    let order = m.assignment.order();
+    let reversed = m.assignment.reversed.clone();
+    let mut sweeps = BTreeSet::new();
+    let frames = frames_until(b, &order, &reversed, 20, &mut sweeps, |_, b| {
+        b.stats().health_checks >= 2
+    });
+    assert!(frames.iter().all(|f| f.missing == 0));
+    Clean {
+        m,
+        order,
+        reversed,
+        sweeps,
+        frames,
+    }
+}
+
 #[test]
 fn a_relay_reset_is_detected_and_the_stream_recovers_without_reconnecting() {
     let scene = scene();
     let t = fresh(&scene);
     let (sim, mut b) = start(&t);
-    let m = match_topology(b.map(), &scene, MatchOptions::default());
-    assert!(m.is_exact(), "{:?}", m.mismatches);
-    let order = m.assignment.order();
-    let reversed = m.assignment.reversed.clone();
-    let mut sweeps = BTreeSet::new();
     // A clean stream first, past a few health checks.
-    let clean = frames_until(&mut b, &order, &reversed, 20, &mut sweeps, |_, b| {
-        b.stats().health_checks >= 2
-    });
-    assert!(clean.iter().all(|f| f.missing == 0));
+    let Clean {
+        m,
+        order,
+        reversed,
+        mut sweeps,
+        ..
+    } = match_and_stream(&mut b, &scene);
     assert_eq!(b.stats().relay_resets, 0);
 
     sim.inject(Fault::Restart { module: t.relay });
@@ -308,15 +335,13 @@ fn a_relay_that_leaves_usb_on_reset_is_found_again_behind_its_device_path() {
     )
     .unwrap();
     let mut b = Bridge::connect(link, config()).unwrap();
-    let m = match_topology(b.map(), &scene, MatchOptions::default());
-    assert!(m.is_exact(), "{:?}", m.mismatches);
-    let order = m.assignment.order();
-    let reversed = m.assignment.reversed.clone();
-    let mut sweeps = BTreeSet::new();
-    let clean = frames_until(&mut b, &order, &reversed, 20, &mut sweeps, |_, b| {
-        b.stats().health_checks >= 2
-    });
-    assert!(clean.iter().all(|f| f.missing == 0));
+    let Clean {
+        order,
+        reversed,
+        mut sweeps,
+        frames: clean,
+        ..
+    } = match_and_stream(&mut b, &scene);
     let full_rate_s = clean.last().unwrap().frame.t - clean[0].frame.t;
     let full_period = full_rate_s / (clean.len() - 1) as f64;
 
