@@ -12,9 +12,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::module::ModuleParams;
 
-/// One module's reading, as a frame carries it.
+/// One module's reading, as a frame carries it: `{"length": L}` or `{"outer": [a, b]}` with an
+/// optional `"inner": [a, b]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
-#[serde(untagged)]
+#[serde(untagged, try_from = "RawReading")]
 pub enum Reading {
     /// The member's centreline arc length, vertex centre to vertex centre, metres, with no
     /// information on its bend.
@@ -31,6 +32,35 @@ pub enum Reading {
         #[serde(default, skip_serializing_if = "Option::is_none")]
         inner: Option<[f64; 2]>,
     },
+}
+
+/// A reading as it is written, before it is known which kind it is. Deserialising through it
+/// rather than serde's untagged enum reads a frame in one pass (untagged buffers every value
+/// and tries each variant) and names what is wrong with a bad reading.
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawReading {
+    length: Option<f64>,
+    outer: Option<[f64; 2]>,
+    inner: Option<[f64; 2]>,
+}
+
+impl TryFrom<RawReading> for Reading {
+    type Error = String;
+
+    fn try_from(r: RawReading) -> std::result::Result<Self, String> {
+        match (r.length, r.outer, r.inner) {
+            (Some(length), None, None) => Ok(Reading::Length { length }),
+            (None, Some(outer), inner) => Ok(Reading::Bands { outer, inner }),
+            (Some(_), _, _) => Err("a reading has either `length` or band extensions \
+                 (`outer`, `inner`), not both"
+                .into()),
+            (None, None, Some(_)) => Err("a reading with `inner` needs `outer`".into()),
+            (None, None, None) => {
+                Err("a reading needs `length` or `outer` (and optionally `inner`)".into())
+            }
+        }
+    }
 }
 
 /// What a reading says of a member's shape.
@@ -164,5 +194,37 @@ mod tests {
         assert!(matches!(r, Reading::Bands { inner: Some(_), .. }));
         let r: Reading = serde_json::from_str(r#"{"outer":[0.1,0.2]}"#).unwrap();
         assert!(matches!(r, Reading::Bands { inner: None, .. }));
+        // Written back, each reads as it was.
+        for r in [
+            Reading::Length { length: 0.3 },
+            Reading::Bands {
+                outer: [0.1, 0.2],
+                inner: None,
+            },
+            Reading::Bands {
+                outer: [0.1, 0.2],
+                inner: Some([0.1, 0.15]),
+            },
+        ] {
+            let text = serde_json::to_string(&r).unwrap();
+            assert_eq!(serde_json::from_str::<Reading>(&text).unwrap(), r, "{text}");
+        }
+    }
+
+    #[test]
+    fn bad_readings_are_refused_with_what_is_wrong() {
+        for (text, says) in [
+            (r#"{"length":0.3,"outer":[0.1,0.2]}"#, "not both"),
+            (r#"{"inner":[0.1,0.2]}"#, "needs `outer`"),
+            (r#"{}"#, "needs `length` or `outer`"),
+            (r#"{"outer":[0.1]}"#, "array of length 2"),
+            (r#"{"lenght":0.3}"#, "unknown field `lenght`"),
+            (r#"{"length":"0.3"}"#, "invalid type"),
+        ] {
+            let e = serde_json::from_str::<Reading>(text)
+                .unwrap_err()
+                .to_string();
+            assert!(e.contains(says), "{text}: {e}");
+        }
     }
 }

@@ -46,6 +46,10 @@ pub struct MirrorConfig {
     pub options: Options,
     /// How long to wait for the source's topology.
     pub join_timeout: Duration,
+    /// Reconstruct only the newest frame waiting, passing over older ones (counted in
+    /// [`MirrorSummary::superseded`]): a mesh whose solve is slower than its frames come then
+    /// lags by one solve, not by a growing queue. Off: every frame is reconstructed.
+    pub latest_only: bool,
 }
 
 /// What studio B did.
@@ -57,6 +61,8 @@ pub struct MirrorSummary {
     pub converged: u64,
     /// Wall time of each solve, seconds.
     pub solve_seconds: Vec<f64>,
+    /// Frames received but passed over for a newer one (with `latest_only`).
+    pub superseded: u64,
     /// What its frame inbox accepted and refused.
     pub counts: Counts,
 }
@@ -88,9 +94,15 @@ pub fn run_mirror(
                 return Ok(summary);
             }
         }
-        let Some(m) = frames.recv_timeout(Duration::from_millis(50))? else {
+        let Some(mut m) = frames.recv_timeout(Duration::from_millis(50))? else {
             continue;
         };
+        if config.latest_only {
+            while let Some(newer) = frames.try_recv()? {
+                m = newer;
+                summary.superseded += 1;
+            }
+        }
         let geometry = reconstructor
             .solve(&m.value, &config.options)
             .map_err(|e| MirrorError::mesh(format!("reconstructing frame {}", m.stamp.seq), e))?;
@@ -420,6 +432,8 @@ pub struct DemoReport {
     pub rejected: u64,
     /// Frames B missed in the sequence.
     pub missed: u64,
+    /// Frames B received but passed over for a newer one (latest-only mirroring).
+    pub superseded: u64,
 }
 
 /// Everything the in-process demo needs.
@@ -436,6 +450,8 @@ pub struct Demo {
     pub options: Options,
     /// How long A waits for the last geometry after its last frame.
     pub drain: Duration,
+    /// B reconstructs only the newest frame waiting ([`MirrorConfig::latest_only`]).
+    pub latest_only: bool,
 }
 
 impl Demo {
@@ -448,6 +464,7 @@ impl Demo {
             pace,
             options: Options::default(),
             drain: Duration::from_secs(20),
+            latest_only: false,
         })
     }
 
@@ -491,6 +508,7 @@ impl Demo {
             own: self.b.clone(),
             options: self.options,
             join_timeout: Duration::from_secs(30),
+            latest_only: self.latest_only,
         };
         let b_stop = Arc::clone(&stop);
         let b_session = session_b.clone();
@@ -604,5 +622,6 @@ fn report(
         },
         rejected: mirror.counts.rejected + run.counts.rejected,
         missed: mirror.counts.missed,
+        superseded: mirror.superseded,
     })
 }

@@ -75,6 +75,10 @@ pub struct MirrorArgs {
     /// How long to wait for the source's topology, seconds.
     #[arg(long, default_value_t = 60.0)]
     pub join_timeout: f64,
+    /// Reconstruct only the newest frame waiting, passing over older ones (for meshes whose
+    /// solve is slower than their frames come).
+    #[arg(long)]
+    pub latest_only: bool,
     /// The network.
     #[command(flatten)]
     pub net: NetArgs,
@@ -149,6 +153,7 @@ pub fn run(args: &StudioArgs) -> Result<()> {
                 own: StudioKey::new(&a.name, &a.mesh)?,
                 options: Options::for_solver(Solver::Fast),
                 join_timeout: Duration::from_secs_f64(a.join_timeout.clamp(0.1, 86_400.0)),
+                latest_only: a.latest_only,
             };
             let session = net::open(&a.net.config())?;
             let mut view = view(a)?;
@@ -161,10 +166,11 @@ pub fn run(args: &StudioArgs) -> Result<()> {
             let stop = AtomicBool::new(false);
             let s = run_mirror(&session, &config, v, &stop).context("studio mirror")?;
             eprintln!(
-                "{} left: {} frames reconstructed ({} converged), {} refused, {} missed",
+                "{} left: {} frames reconstructed ({} converged), {} passed over for newer, {} refused, {} missed",
                 config.source.prefix(),
                 s.frames,
                 s.converged,
+                s.superseded,
                 s.counts.rejected,
                 s.counts.missed
             );
