@@ -124,7 +124,7 @@ fn tls_port(port: u16) -> Vec<String> {
 /// when `acl` is false (the control).
 fn router_a(pki: &Pki, port: u16, acl: bool) -> Session {
     let net = NetConfig {
-        mode: Mode::Router,
+        mode: Some(Mode::Router),
         listen: tls_port(port),
         file: Some(example("studio-a.json5")),
         tls: Some(pki.tls("studio-a")),
@@ -143,7 +143,7 @@ fn router_a(pki: &Pki, port: u16, acl: bool) -> Session {
 /// Studio B: the example configuration with the test's files, port and password.
 fn studio_b(pki: &Pki, port: u16) -> Session {
     net::open(&NetConfig {
-        mode: Mode::Client,
+        mode: Some(Mode::Client),
         connect: tls_port(port),
         file: Some(example("studio-b.json5")),
         tls: Some(pki.tls("studio-b")),
@@ -160,7 +160,7 @@ fn client(
     credentials: Option<Credentials>,
 ) -> zenoh::Result<Session> {
     let config = NetConfig {
-        mode: Mode::Client,
+        mode: Some(Mode::Client),
         connect,
         tls,
         credentials,
@@ -418,7 +418,7 @@ fn bad_certificates_and_logins_are_refused_at_connection() {
     }
     // No client certificate at all: TLS that trusts A but presents nothing.
     let mut config = NetConfig {
-        mode: Mode::Client,
+        mode: Some(Mode::Client),
         connect: tls_port(port),
         credentials: ok_login(),
         ..Default::default()
@@ -447,7 +447,7 @@ fn connection_setup_time_tls_and_tcp() {
     let tcp = net::free_loopback_port().unwrap();
     let _a = router_a(&pki, tls, true);
     let _plain = net::open(&NetConfig {
-        mode: Mode::Router,
+        mode: Some(Mode::Router),
         listen: vec![format!("tcp/127.0.0.1:{tcp}")],
         ..Default::default()
     })

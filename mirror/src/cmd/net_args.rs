@@ -19,9 +19,9 @@ pub enum ModeArg {
 /// How the studio's Zenoh session is set up.
 #[derive(Args, Debug, Clone)]
 pub struct NetArgs {
-    /// Zenoh mode.
-    #[arg(long, value_enum, default_value = "peer")]
-    pub mode: ModeArg,
+    /// Zenoh mode [default: the --zenoh-config file's mode, or peer].
+    #[arg(long, value_enum)]
+    pub mode: Option<ModeArg>,
     /// Endpoint to listen on, e.g. tcp/0.0.0.0:7447 (repeatable).
     #[arg(long, value_name = "ENDPOINT")]
     pub listen: Vec<String>,
@@ -33,7 +33,7 @@ pub struct NetArgs {
     #[arg(long)]
     pub multicast_scouting: bool,
     /// A Zenoh configuration file (JSON5) for TLS, authentication and access control; the
-    /// flags above override it.
+    /// flags above override it where given (multicast scouting: always, off unless asked).
     #[arg(long, value_name = "FILE")]
     pub zenoh_config: Option<PathBuf>,
     /// TLS: the certificate authority (PEM) every studio's certificate chains to. With
@@ -63,11 +63,11 @@ impl NetArgs {
     /// The library's network configuration.
     pub fn config(&self) -> NetConfig {
         NetConfig {
-            mode: match self.mode {
+            mode: self.mode.map(|m| match m {
                 ModeArg::Peer => Mode::Peer,
                 ModeArg::Client => Mode::Client,
                 ModeArg::Router => Mode::Router,
-            },
+            }),
             listen: self.listen.clone(),
             connect: self.connect.clone(),
             multicast_scouting: self.multicast_scouting,

@@ -34,8 +34,8 @@ impl Mode {
 /// A studio's network configuration.
 #[derive(Clone, Debug, Default, PartialEq)]
 pub struct NetConfig {
-    /// The session's mode (peer by default).
-    pub mode: Mode,
+    /// The session's mode; `None`: the configuration file's mode, or peer without a file.
+    pub mode: Option<Mode>,
     /// Endpoints to listen on, e.g. `tcp/127.0.0.1:7447`. Empty: Zenoh's default for the
     /// mode (for a peer, a random TCP port on every interface).
     pub listen: Vec<String>,
@@ -132,7 +132,11 @@ impl NetConfig {
                 .insert_json5(key, &value)
                 .map_err(|e| MirrorError::Config(format!("{key} = {value}: {e}")))
         };
-        set(&mut config, "mode", format!("{:?}", self.mode.name()))?;
+        match (self.mode, &self.file) {
+            (Some(mode), _) => set(&mut config, "mode", format!("{:?}", mode.name()))?,
+            (None, None) => set(&mut config, "mode", format!("{:?}", Mode::Peer.name()))?,
+            (None, Some(_)) => {}
+        }
         for (what, list) in [("listen", &self.listen), ("connect", &self.connect)] {
             for e in list {
                 EndPoint::from_str(e).map_err(|err| {
@@ -240,6 +244,22 @@ mod tests {
         };
         let err = c.to_zenoh().unwrap_err().to_string();
         assert!(err.contains("/nonexistent/zenoh.json5"), "{err}");
+    }
+
+    #[test]
+    fn the_mode_is_the_files_unless_given() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("router.json5");
+        std::fs::write(&file, r#"{ mode: "router" }"#).unwrap();
+        let mode = |c: &NetConfig| c.to_zenoh().unwrap().get_json("mode").unwrap();
+        let mut c = NetConfig {
+            file: Some(file),
+            ..Default::default()
+        };
+        assert_eq!(mode(&c), r#""router""#);
+        c.mode = Some(Mode::Client);
+        assert_eq!(mode(&c), r#""client""#);
+        assert_eq!(mode(&NetConfig::default()), r#""peer""#);
     }
 
     fn tls_in(dir: &std::path::Path) -> TlsFiles {
