@@ -32,10 +32,16 @@ pub struct PingPong {
 /// streams use (priority DataHigh, blocking congestion control, express). `count` timed
 /// round trips follow `warmup` untimed ones.
 pub fn ping_pong(payload: usize, count: usize, warmup: usize) -> Result<PingPong> {
+    on_loopback_pair(|a, b| ping_pong_on(a, b, payload, count, warmup))
+}
+
+/// Runs `f` on two peer sessions in this process, A listening on a free `tcp/127.0.0.1`
+/// port and B connected to it, and closes both after.
+fn on_loopback_pair<T>(f: impl FnOnce(&Session, &Session) -> Result<T>) -> Result<T> {
     let port = net::free_loopback_port()?;
     let a = net::open(&NetConfig::loopback(Some(port), &[]))?;
     let b = net::open(&NetConfig::loopback(None, &[port]))?;
-    let result = ping_pong_on(&a, &b, payload, count, warmup);
+    let result = f(&a, &b);
     let _ = a.close().wait();
     let _ = b.close().wait();
     result
@@ -243,13 +249,7 @@ pub fn stream(scene: &Scene, frames: &[Frame], rate: Option<f64>) -> Result<Stre
             "stream rate must be positive, got {r}"
         )));
     }
-    let port = net::free_loopback_port()?;
-    let session_a = net::open(&NetConfig::loopback(Some(port), &[]))?;
-    let session_b = net::open(&NetConfig::loopback(None, &[port]))?;
-    let result = stream_on(&session_a, &session_b, scene, frames, rate);
-    let _ = session_a.close().wait();
-    let _ = session_b.close().wait();
-    result
+    on_loopback_pair(|a, b| stream_on(a, b, scene, frames, rate))
 }
 
 fn stream_on(

@@ -99,11 +99,13 @@ fn frames_of(scene: Scene, n: u64, distinct: u64, rate: f64) -> Result<Vec<Frame
         .collect())
 }
 
+/// "p50 X p99 Y", or "none".
+fn p(x: &Option<meshtwin_mirror::studio::Percentiles>) -> String {
+    x.map(|p| format!("p50 {:.2} p99 {:.2}", p.p50, p.p99))
+        .unwrap_or_else(|| "none".into())
+}
+
 fn print_stream(name: &str, s: &Stream) {
-    let p = |x: &Option<meshtwin_mirror::studio::Percentiles>| {
-        x.map(|p| format!("p50 {:.2} p99 {:.2}", p.p50, p.p99))
-            .unwrap_or_else(|| "none".into())
-    };
     eprintln!(
         "stream {name:<8}: {} modules, {}/{} delivered ({} missed, {} refused), {:.1} frames/s, {:.0} B/frame, {:.1} MB/s, encode ms {}, latency ms {}",
         s.modules,
@@ -156,10 +158,6 @@ fn large(args: &BenchMirrorArgs) -> Result<LargeReport> {
 }
 
 fn print_mirror(name: &str, r: &DemoReport) {
-    let p = |x: &Option<meshtwin_mirror::studio::Percentiles>| {
-        x.map(|p| format!("p50 {:.2} p99 {:.2}", p.p50, p.p99))
-            .unwrap_or_else(|| "none".into())
-    };
     eprintln!(
         "mirror {name:<8}: {}/{} back ({} converged), latency ms {}, solve ms {}, {:.2} frames/s, {:.0} B/frame, {:.0} B/geometry",
         r.reconstructed,
