@@ -1,7 +1,8 @@
 //! Benchmark of the inverse solve: the paper's wall on a bulge, and a grid of about 10 000
 //! T-Modules on a wave. Prints deviation and time.
 //!
-//! `cargo run --release -p meshtwin --example inverse_bench [-- --quick]`
+//! `cargo run --release -p meshtwin --example inverse_bench [-- --quick] [--grid N]`
+//! (`RUST_LOG=meshtwin::inverse=debug` logs every fit, prediction and correction).
 
 use std::f64::consts::PI;
 use std::time::Instant;
@@ -68,9 +69,51 @@ fn run(name: &str, scene: &Scene, target: &TargetMesh, options: &InverseOptions)
         cold.iterations,
         rms_between(&cold, &inv.geometry) * 1e3,
     );
+    let t = &r.timing;
+    for (phase, p) in [
+        ("fit", t.fit),
+        ("  of which surface rows", t.fit_closest),
+        ("predict", t.predict),
+        ("measure", t.measure),
+        ("deviation", t.deviation),
+        ("cold check", t.cold),
+    ] {
+        println!(
+            "  {phase:<24} {:>4} calls {:>6} iterations {:>8.2} s",
+            p.count, p.iterations, p.seconds
+        );
+    }
+}
+
+fn experiment() -> InverseOptions {
+    let mut o = InverseOptions::default();
+    let env = |k: &str| std::env::var(k).ok().map(|v| v.parse::<f64>().unwrap());
+    if let Some(v) = env("X_FIT_TOL") {
+        o.fit.tolerance = v;
+    }
+    if let Some(v) = env("X_PRED_TOL") {
+        o.reconstruct.tolerance = v;
+    }
+    if let Some(v) = env("X_CORR") {
+        o.corrections = v as usize;
+    }
+    if let Some(v) = env("X_ROUNDS") {
+        o.max_rounds = v as usize;
+    }
+    if let Some(v) = env("X_PASSES") {
+        o.fit_passes = v as usize;
+    }
+    if let Some(v) = env("X_PRIOR") {
+        o.length_prior = v;
+    }
+    o
 }
 
 fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
     let scene = wall();
     let (w, h) = (1.5, 1.8);
     let bulge = move |x: f64, y: f64| {
@@ -82,10 +125,18 @@ fn main() {
         &height_field(&bulge, [-0.3, w + 0.3], [-0.3, h + 0.3], 0.03),
         &InverseOptions::default(),
     );
+    let args: Vec<String> = std::env::args().collect();
     // `--quick` runs the large grid with one round of three corrections only.
-    let quick = std::env::args().any(|a| a == "--quick");
-    // 71 x 71 vertices, 30 cm apart: 9 940 modules, framed on all four sides.
-    let n = 71;
+    let quick = args.iter().any(|a| a == "--quick");
+    // `--grid N`: N x N vertices (default 71 x 71, 30 cm apart: 9 940 modules), framed on all
+    // four sides.
+    let n = args
+        .iter()
+        .position(|a| a == "--grid")
+        .and_then(|i| args.get(i + 1))
+        .map_or(71, |v| {
+            v.parse().expect("--grid takes a vertex count per side")
+        });
     let scene = Grid::new(n, n, 0.3, Sides::ALL).build().expect("grid");
     let l = (n - 1) as f64 * 0.3;
     let wave = move |x: f64, y: f64| {
@@ -107,6 +158,6 @@ fn main() {
             &options,
         );
     } else {
-        run("grid wave", &scene, &target, &InverseOptions::default());
+        run("grid wave", &scene, &target, &experiment());
     }
 }

@@ -31,13 +31,13 @@ mod closest;
 mod report;
 pub mod target;
 
-use std::sync::Arc;
+use std::sync::{Arc, Mutex};
 use std::time::Instant;
 
 pub use closest::{Bvh, Closest};
 pub use report::{
     AnchorDistance, Deviation, INVERSE_REPORT_FORMAT, InverseReport, LimitHit, MemberDeviation,
-    RoundTrip, TightBend,
+    PhaseTiming, RoundTrip, TightBend, Timing,
 };
 pub use target::{MeshFormat, TargetMesh};
 
@@ -80,6 +80,14 @@ pub struct InverseOptions {
     pub corrections: usize,
     /// A round must cut the RMS deviation by this fraction for the loop to go on.
     pub min_improvement: f64,
+    /// The loop stops as soon as a prediction's RMS deviation is at most this, metres: the
+    /// band ladders are read in 2 mm cells, so a shape met closer than about half a cell is
+    /// already beyond what setting the bands can hold (0 runs every round).
+    pub good_enough: f64,
+    /// Whether the first fit starts from the scene lifted onto the target (each free vertex
+    /// and member point moved along its start normal to the target) rather than from the
+    /// scene start: the fit then only has to settle the shape, not carry it there.
+    pub lift_start: bool,
     /// The target must come this close to at least one anchor, metres (`None`: the module's
     /// `max_length`).
     pub max_anchor_distance: Option<f64>,
@@ -104,6 +112,8 @@ impl Default for InverseOptions {
             max_rounds: 8,
             corrections: 12,
             min_improvement: 0.01,
+            good_enough: 5e-4,
+            lift_start: true,
             max_anchor_distance: None,
             anchor_tolerance: 1e-3,
             check_cold: true,
@@ -181,7 +191,12 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
             .collect(),
     );
     let mut warnings = Vec::new();
+    let mut timing = Timing::default();
+    let fit_closest = Arc::new(Mutex::new(PhaseTiming::default()));
     let mut current = displaced(scene, |_| 0.0)?;
+    if options.lift_start {
+        lift(scene, &bvh, &mut current);
+    }
     let (mut frame, _, mut hard) = clamp(scene, &measure(scene, &current)?);
     let mut fitter = Reconstructor::new(scene.clone());
     let mut predictor = Reconstructor::new(scene.clone());
@@ -197,11 +212,21 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
                 start_projection.clone(),
                 free.clone(),
                 hard.clone(),
+                fit_closest.clone(),
                 options,
             ));
             fitter.warm_start_from(&fit, Variant::Full);
-            fit = fitter.solve(&frame, &options.fit)?;
-            let (f, h, hd) = clamp(scene, &measure(scene, &fit)?);
+            fit = timed(&mut timing.fit, || fitter.solve(&frame, &options.fit))?;
+            timing.fit.iterations += fit.iterations;
+            tracing::debug!(
+                iterations = fit.iterations,
+                converged = fit.converged,
+                seconds = started.elapsed().as_secs_f64(),
+                "inverse fit"
+            );
+            let (f, h, hd) = timed(&mut timing.measure, || {
+                measure(scene, &fit).map(|m| clamp(scene, &m))
+            })?;
             frame = f;
             hits = h;
             hard = hd;
@@ -210,20 +235,47 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
         // fit, so the readings are corrected by what the prediction reads against the aim.
         let aim = frame.clone();
         predictor.warm_start_from(&fit, Variant::Full);
-        let mut predicted = predictor.solve(&frame, &options.reconstruct)?;
-        let mut dev = deviation(&bvh, &predicted);
+        let mut predicted = timed(&mut timing.predict, || {
+            predictor.solve(&frame, &options.reconstruct)
+        })?;
+        timing.predict.iterations += predicted.iterations;
+        let mut dev = timed(&mut timing.deviation, || deviation(&bvh, &predicted));
+        tracing::debug!(
+            iterations = predicted.iterations,
+            converged = predicted.converged,
+            rms = dev.rms,
+            max = dev.max,
+            seconds = started.elapsed().as_secs_f64(),
+            "inverse prediction"
+        );
         let round_start = best.as_ref().map_or(f64::INFINITY, |b| b.0);
         for c in 0..=options.corrections {
             if best.as_ref().is_none_or(|b| dev.rms < b.0) {
                 best = Some((dev.rms, frame.clone(), predicted.clone(), hits.clone()));
             }
-            if c == options.corrections {
+            // Close enough, or a round whose first prediction lost to an earlier one (it
+            // left the earlier prediction's basin: corrections from it cost a prediction
+            // each and have not been seen to win back).
+            if c == options.corrections || dev.rms <= options.good_enough || dev.rms >= round_start
+            {
                 break;
             }
-            let got = measure(scene, &predicted)?;
-            let (corrected, h, hd) = clamp(scene, &correct(&frame, &aim, &got));
-            let next = predictor.solve(&corrected, &options.reconstruct)?;
-            let next_dev = deviation(&bvh, &next);
+            let (corrected, h, hd) = timed(&mut timing.measure, || {
+                measure(scene, &predicted).map(|got| clamp(scene, &correct(&frame, &aim, &got)))
+            })?;
+            let next = timed(&mut timing.predict, || {
+                predictor.solve(&corrected, &options.reconstruct)
+            })?;
+            timing.predict.iterations += next.iterations;
+            let next_dev = timed(&mut timing.deviation, || deviation(&bvh, &next));
+            tracing::debug!(
+                iterations = next.iterations,
+                converged = next.converged,
+                rms = next_dev.rms,
+                max = next_dev.max,
+                seconds = started.elapsed().as_secs_f64(),
+                "inverse correction"
+            );
             let better = next_dev.rms < dev.rms * (1.0 - options.min_improvement);
             frame = corrected;
             hits = h;
@@ -248,7 +300,10 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
             current = b.2.clone();
             frame = b.1.clone();
         }
-        if round_best.is_nan() || round_best >= round_start * (1.0 - options.min_improvement) {
+        if round_best.is_nan()
+            || round_best <= options.good_enough
+            || round_best >= round_start * (1.0 - options.min_improvement)
+        {
             break;
         }
     }
@@ -263,8 +318,12 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
     }
     let mut geometry = geometry;
     let round_trip = if options.check_cold {
-        let cold = crate::reconstruct(scene, &frame, &options.reconstruct)?;
+        let cold = timed(&mut timing.cold, || {
+            crate::reconstruct(scene, &frame, &options.reconstruct)
+        })?;
+        timing.cold.iterations += cold.iterations;
         let (rms, max) = point_distance(&cold, &geometry);
+        let (cold_converged, cold_iterations) = (cold.converged, cold.iterations);
         let warm = deviation(&bvh, &geometry);
         let mut from_cold = false;
         if rms > COLD_AGREEMENT && cold.converged {
@@ -277,10 +336,18 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
             geometry = cold;
             from_cold = true;
         }
+        if !cold_converged {
+            warnings.push(format!(
+                "the cold reconstruction of the frame did not converge in {} iterations: it stopped {:.1} mm RMS from the warm prediction",
+                cold_iterations,
+                rms * 1e3
+            ));
+        }
         Some(RoundTrip {
             rms,
             max,
             from_cold,
+            converged: cold_converged,
             warm,
         })
     } else {
@@ -297,6 +364,10 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
         rounds,
         warnings,
         started.elapsed().as_secs_f64(),
+        Timing {
+            fit_closest: *fit_closest.lock().unwrap_or_else(|e| e.into_inner()),
+            ..timing
+        },
     );
     Ok(Inverse {
         frame,
@@ -394,6 +465,7 @@ fn check_options(o: &InverseOptions) -> Result<()> {
         ("length_prior", o.length_prior),
         ("anchor_tolerance", o.anchor_tolerance),
         ("min_improvement", o.min_improvement),
+        ("good_enough", o.good_enough),
     ] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(Error::invalid(
@@ -423,6 +495,7 @@ fn fit_hook(
     start_projection: Arc<Vec<[f64; 3]>>,
     free: Arc<Vec<bool>>,
     hard: Vec<[bool; 2]>,
+    closest_timing: Arc<Mutex<PhaseTiming>>,
     options: &InverseOptions,
 ) -> crate::reconstruct::RefineHook {
     let (ws, wt, prior) = (
@@ -431,6 +504,8 @@ fn fit_hook(
         options.length_prior,
     );
     Box::new(move |prob: &mut Problem, layouts: &[MemberLayout]| {
+        let started = Instant::now();
+        let mut queries = 0;
         // Which member side each span row belongs to.
         let mut side_of = std::collections::HashMap::new();
         for (m, (member, layout)) in prob.members.iter().zip(layouts).enumerate() {
@@ -468,6 +543,7 @@ fn fit_hook(
             }
             let x = prob.x[i];
             let c = bvh.closest(x);
+            queries += 1;
             let d = sub(x, c.point);
             let l = norm(d);
             let n = if l > 1e-9 {
@@ -486,6 +562,7 @@ fn fit_hook(
                     continue;
                 }
                 let n = bvh.closest(prob.x[v]).normal;
+                queries += 1;
                 let helper = if n[0].abs() < 0.9 {
                     [1.0, 0.0, 0.0]
                 } else {
@@ -500,7 +577,72 @@ fn fit_hook(
                 }
             }
         }
+        let mut t = closest_timing.lock().unwrap_or_else(|e| e.into_inner());
+        t.count += queries;
+        t.seconds += started.elapsed().as_secs_f64();
     })
+}
+
+/// Runs `f`, adding one call and its wall time to `phase`.
+fn timed<T>(phase: &mut PhaseTiming, f: impl FnOnce() -> T) -> T {
+    let started = Instant::now();
+    let out = f();
+    phase.count += 1;
+    phase.seconds += started.elapsed().as_secs_f64();
+    out
+}
+
+/// Moves every free vertex and member point of `g` (the scene's start layout) along its start
+/// normal onto the target: the normal line's crossing found by a few closest-point steps,
+/// member points taking the normal interpolated between their member's ends. Anchors and
+/// points of faceless vertices stay; a point whose steps do not settle stays too.
+fn lift(scene: &Scene, bvh: &Bvh, g: &mut Geometry) {
+    let topo = scene.topology();
+    let normals: Vec<Option<[f64; 3]>> = (0..scene.vertices.len())
+        .map(|v| topo.vertex_normal(v, &scene.vertices))
+        .collect();
+    let onto = |x: [f64; 3], n: [f64; 3]| -> [f64; 3] {
+        let mut s = 0.0;
+        let mut settled = false;
+        for _ in 0..12 {
+            let y = [x[0] + s * n[0], x[1] + s * n[1], x[2] + s * n[2]];
+            let q = bvh.closest(y).point;
+            let step = target::dot(n, sub(q, y));
+            s += step;
+            if step.abs() < 1e-6 {
+                settled = true;
+                break;
+            }
+        }
+        if settled && s.is_finite() {
+            [x[0] + s * n[0], x[1] + s * n[1], x[2] + s * n[2]]
+        } else {
+            x
+        }
+    };
+    for (v, x) in g.vertices.iter_mut().enumerate() {
+        if let (false, Some(n)) = (scene.is_anchor(v), normals[v]) {
+            *x = onto(*x, n);
+        }
+    }
+    for (e, edge) in topo.edges().iter().enumerate() {
+        let [a, b] = edge.vertices;
+        let (xa, xb) = (scene.vertices[a], scene.vertices[b]);
+        let points = &mut g.members[e];
+        let last = points.len() - 1;
+        points[0] = g.vertices[a];
+        points[last] = g.vertices[b];
+        let (Some(na), Some(nb)) = (normals[a], normals[b]) else {
+            continue;
+        };
+        let d = sub(xb, xa);
+        let dd = target::dot(d, d).max(1e-18);
+        for x in &mut points[1..last] {
+            let t = (target::dot(sub(*x, xa), d) / dd).clamp(0.0, 1.0);
+            let n = unit([0, 1, 2].map(|c| na[c] * (1.0 - t) + nb[c] * t));
+            *x = onto(*x, n);
+        }
+    }
 }
 
 fn unit(a: [f64; 3]) -> [f64; 3] {

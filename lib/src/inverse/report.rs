@@ -84,9 +84,47 @@ pub struct RoundTrip {
     pub max: f64,
     /// Whether they differed (another equilibrium) and the geometry is the cold one.
     pub from_cold: bool,
+    /// Whether the cold reconstruction met its certificate (when it did not, `rms` and
+    /// `max` are to where its iteration budget left it).
+    #[serde(default = "yes")]
+    pub converged: bool,
     /// The warm prediction's distance from the target (the report's `deviation` is the
     /// cold one's when `from_cold`).
     pub warm: Deviation,
+}
+
+/// The solves of one kind an inverse solve ran: how many, their iterations, their wall time.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct PhaseTiming {
+    /// Calls.
+    pub count: usize,
+    /// Solver iterations over all calls (0 for phases without a solver).
+    pub iterations: usize,
+    /// Wall time over all calls, seconds.
+    pub seconds: f64,
+}
+
+/// Where an inverse solve's time went.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Serialize, Deserialize)]
+pub struct Timing {
+    /// Fit solves (the refinement problem with the surface rows), closest-point queries of
+    /// their rows included.
+    pub fit: PhaseTiming,
+    /// Closest-point queries made while building the fit's rows (part of `fit`); `count` is
+    /// the number of queries.
+    pub fit_closest: PhaseTiming,
+    /// Predictions (`Reconstructor::solve` of a frame, warm).
+    pub predict: PhaseTiming,
+    /// `measure` of fits and predictions, with the clamps and corrections.
+    pub measure: PhaseTiming,
+    /// Deviations of predictions from the target (closest-point queries).
+    pub deviation: PhaseTiming,
+    /// The cold reconstruction of the final frame.
+    pub cold: PhaseTiming,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// The report of an inverse solve.
@@ -123,6 +161,9 @@ pub struct InverseReport {
     /// What the solve flagged.
     #[serde(default, skip_serializing_if = "Vec::is_empty")]
     pub warnings: Vec<String>,
+    /// Where the time went.
+    #[serde(default)]
+    pub timing: Timing,
 }
 
 impl InverseReport {
@@ -150,6 +191,7 @@ pub(crate) fn build(
     rounds: usize,
     warnings: Vec<String>,
     seconds: f64,
+    timing: Timing,
 ) -> InverseReport {
     let clean = |d: f64| if d.is_finite() { d } else { f64::MAX };
     let vertices: Vec<f64> = geometry
@@ -211,5 +253,6 @@ pub(crate) fn build(
         anchors_off_surface,
         round_trip,
         warnings,
+        timing,
     }
 }
