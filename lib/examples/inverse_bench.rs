@@ -1,7 +1,8 @@
 //! Benchmark of the inverse solve: the paper's wall on a bulge, and a grid of about 10 000
-//! T-Modules on a wave. Prints deviation and time.
+//! T-Modules on a wave (`--grid N`: N x N vertices instead of 71 x 71). Prints deviation,
+//! time, the cold round trip and where the time went.
 //!
-//! `cargo run --release -p meshtwin --example inverse_bench [-- --quick] [--grid N]`
+//! `cargo run --release -p meshtwin --example inverse_bench [-- --grid N]`
 //! (`RUST_LOG=meshtwin::inverse=debug` logs every fit, prediction and correction).
 
 use std::f64::consts::PI;
@@ -85,30 +86,6 @@ fn run(name: &str, scene: &Scene, target: &TargetMesh, options: &InverseOptions)
     }
 }
 
-fn experiment() -> InverseOptions {
-    let mut o = InverseOptions::default();
-    let env = |k: &str| std::env::var(k).ok().map(|v| v.parse::<f64>().unwrap());
-    if let Some(v) = env("X_FIT_TOL") {
-        o.fit.tolerance = v;
-    }
-    if let Some(v) = env("X_PRED_TOL") {
-        o.reconstruct.tolerance = v;
-    }
-    if let Some(v) = env("X_CORR") {
-        o.corrections = v as usize;
-    }
-    if let Some(v) = env("X_ROUNDS") {
-        o.max_rounds = v as usize;
-    }
-    if let Some(v) = env("X_PASSES") {
-        o.fit_passes = v as usize;
-    }
-    if let Some(v) = env("X_PRIOR") {
-        o.length_prior = v;
-    }
-    o
-}
-
 fn main() {
     tracing_subscriber::fmt()
         .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
@@ -126,8 +103,6 @@ fn main() {
         &InverseOptions::default(),
     );
     let args: Vec<String> = std::env::args().collect();
-    // `--quick` runs the large grid with one round of three corrections only.
-    let quick = args.iter().any(|a| a == "--quick");
     // `--grid N`: N x N vertices (default 71 x 71, 30 cm apart: 9 940 modules), framed on all
     // four sides.
     let n = args
@@ -145,19 +120,5 @@ fn main() {
             * (1.0 + 0.2 * (6.0 * PI * x / l).sin())
     };
     let target = height_field(&wave, [-0.3, l + 0.3], [-0.3, l + 0.3], 0.1);
-    if quick {
-        let options = InverseOptions {
-            max_rounds: 1,
-            corrections: 3,
-            ..InverseOptions::default()
-        };
-        run(
-            "grid wave (1 round, 3 corrections)",
-            &scene,
-            &target,
-            &options,
-        );
-    } else {
-        run("grid wave", &scene, &target, &experiment());
-    }
+    run("grid wave", &scene, &target, &InverseOptions::default());
 }

@@ -3,7 +3,8 @@
 //! Given a scene (topology, anchors, T-Module parameters) and a target triangle mesh (a CAD
 //! export), [`inverse`] finds a frame of band readings whose reconstruction lies on the target,
 //! and the geometry that reconstruction predicts. It alternates two solves on the same forward
-//! model that [`crate::reconstruct`] uses:
+//! model that [`crate::reconstruct`] uses, from the scene's start layout lifted onto the
+//! target along its start normals (the first readings are that layout's):
 //!
 //! 1. *Fit*: the refinement problem of the current readings, warm-started from the current
 //!    shape, with the free spans' length rows relaxed to a weak prior (the previous lengths,
@@ -21,8 +22,9 @@
 //!    measured, and the next fit starts from it.
 //!
 //! The loop keeps the best prediction (smallest RMS deviation) and stops when the deviation no
-//! longer drops. The frame and geometry it returns are a reading and its reconstruction: the
-//! geometry is `reconstruct(frame)`'s equilibrium, not the fit. The report says how far it is
+//! longer drops, or as soon as it is within [`InverseOptions::good_enough`]. The frame and
+//! geometry it returns are a reading and its reconstruction: the geometry is
+//! `reconstruct(frame)`'s equilibrium, not the fit. The report says how far it is
 //! from the target, which members are at their limits, which bends are tighter than the
 //! module allows, which anchors are off the surface, and whether a cold reconstruction of the
 //! frame lands on the same shape.
@@ -81,8 +83,8 @@ pub struct InverseOptions {
     /// A round must cut the RMS deviation by this fraction for the loop to go on.
     pub min_improvement: f64,
     /// The loop stops as soon as a prediction's RMS deviation is at most this, metres: the
-    /// band ladders are read in 2 mm cells, so a shape met closer than about half a cell is
-    /// already beyond what setting the bands can hold (0 runs every round).
+    /// band ladders are read in 2 mm cells, so a shape met to a quarter of a cell is
+    /// already closer than setting the bands can hold (0 runs every round).
     pub good_enough: f64,
     /// Whether the first fit starts from the scene lifted onto the target (each free vertex
     /// and member point moved along its start normal to the target) rather than from the
