@@ -1,7 +1,9 @@
 //! Benchmark of the inverse solve: the paper's wall on a bulge, and a grid of about 10 000
-//! T-Modules on a wave. Prints deviation and time.
+//! T-Modules on a wave (`--grid N`: N x N vertices instead of 71 x 71). Prints deviation,
+//! time, the cold round trip and where the time went.
 //!
-//! `cargo run --release -p meshtwin --example inverse_bench [-- --quick]`
+//! `cargo run --release -p meshtwin --example inverse_bench [-- --grid N]`
+//! (`RUST_LOG=meshtwin::inverse=debug` logs every fit, prediction and correction).
 
 use std::f64::consts::PI;
 use std::time::Instant;
@@ -68,9 +70,27 @@ fn run(name: &str, scene: &Scene, target: &TargetMesh, options: &InverseOptions)
         cold.iterations,
         rms_between(&cold, &inv.geometry) * 1e3,
     );
+    let t = &r.timing;
+    for (phase, p) in [
+        ("fit", t.fit),
+        ("  of which surface rows", t.fit_closest),
+        ("predict", t.predict),
+        ("measure", t.measure),
+        ("deviation", t.deviation),
+        ("cold check", t.cold),
+    ] {
+        println!(
+            "  {phase:<24} {:>4} calls {:>6} iterations {:>8.2} s",
+            p.count, p.iterations, p.seconds
+        );
+    }
 }
 
 fn main() {
+    tracing_subscriber::fmt()
+        .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+        .with_writer(std::io::stderr)
+        .init();
     let scene = wall();
     let (w, h) = (1.5, 1.8);
     let bulge = move |x: f64, y: f64| {
@@ -82,10 +102,16 @@ fn main() {
         &height_field(&bulge, [-0.3, w + 0.3], [-0.3, h + 0.3], 0.03),
         &InverseOptions::default(),
     );
-    // `--quick` runs the large grid with one round of three corrections only.
-    let quick = std::env::args().any(|a| a == "--quick");
-    // 71 x 71 vertices, 30 cm apart: 9 940 modules, framed on all four sides.
-    let n = 71;
+    let args: Vec<String> = std::env::args().collect();
+    // `--grid N`: N x N vertices (default 71 x 71, 30 cm apart: 9 940 modules), framed on all
+    // four sides.
+    let n = args
+        .iter()
+        .position(|a| a == "--grid")
+        .and_then(|i| args.get(i + 1))
+        .map_or(71, |v| {
+            v.parse().expect("--grid takes a vertex count per side")
+        });
     let scene = Grid::new(n, n, 0.3, Sides::ALL).build().expect("grid");
     let l = (n - 1) as f64 * 0.3;
     let wave = move |x: f64, y: f64| {
@@ -94,19 +120,5 @@ fn main() {
             * (1.0 + 0.2 * (6.0 * PI * x / l).sin())
     };
     let target = height_field(&wave, [-0.3, l + 0.3], [-0.3, l + 0.3], 0.1);
-    if quick {
-        let options = InverseOptions {
-            max_rounds: 1,
-            corrections: 3,
-            ..InverseOptions::default()
-        };
-        run(
-            "grid wave (1 round, 3 corrections)",
-            &scene,
-            &target,
-            &options,
-        );
-    } else {
-        run("grid wave", &scene, &target, &InverseOptions::default());
-    }
+    run("grid wave", &scene, &target, &InverseOptions::default());
 }
