@@ -43,7 +43,7 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
             velocity[k] = MOMENTUM * velocity[k] + omega * mv[k];
         }
         let saved = p.x.clone();
-        apply(p, &velocity);
+        apply(p, &velocity, 1.0);
         p.refresh();
         p.evaluate(true);
         let trial = p.energy();

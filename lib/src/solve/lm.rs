@@ -22,17 +22,42 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
     p.refresh();
     p.evaluate(true);
     let mut energy = p.energy();
+    // Whether `normal` holds the assembly at the current point (a rejected step restores the
+    // point, and the matrix with it: only the damping changes).
+    let mut assembled = false;
+    // Whether the problem's last evaluation (with Jacobian) is at the current point.
+    let mut evaluated = true;
+    // The next solve is undamped: the step it gives is the certificate.
+    let mut certifying = false;
+    let mut saved = p.x.clone();
+    let mut before = p.x.clone();
+    let mut gradient = Vec::new();
     while iterations < limits.max_iterations {
         iterations += 1;
-        normal.assemble_with(p, false);
-        let step = match normal.solve_step(lambda) {
+        if !assembled {
+            if !evaluated {
+                p.evaluate(true);
+                evaluated = true;
+            }
+            normal.assemble_with(p, false);
+            assembled = true;
+        }
+        let damping = if certifying { 0.0 } else { lambda };
+        let step = match normal.solve_step(damping) {
             Some(step) => Some(step),
             None => {
+                if !evaluated {
+                    p.evaluate(true);
+                    evaluated = true;
+                }
                 normal.assemble_with(p, true);
-                normal.solve_step(lambda)
+                // The tension-only matrix is not the one a later rejection may reuse.
+                assembled = false;
+                normal.solve_step(damping)
             }
         };
         let Some(step) = step else {
+            certifying = false;
             lambda = (lambda * 10.0).max(1e-6);
             if lambda > MAX_LAMBDA {
                 break;
@@ -40,6 +65,20 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
             continue;
         };
         let full_norm = max_block_norm(&step);
+        if certifying {
+            certifying = false;
+            if full_norm < limits.tolerance {
+                // The undamped step at this point, computed as the certificate computes it
+                // (full Hessian, else its tension-only part), is below the tolerance: it is
+                // the certificate, and no step is taken.
+                return Outcome {
+                    converged: true,
+                    iterations: iterations - 1,
+                    step: full_norm,
+                    energy,
+                };
+            }
+        }
         // A trust radius on every particle's move: a long straight step can carry a member
         // through its neighbours into another basin (a flipped span) that the quadratic model
         // cannot see.
@@ -48,30 +87,29 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
         } else {
             1.0
         };
-        let predicted = predicted_decrease(normal, &step, lambda, scale);
-        let step: Vec<f64> = step.iter().map(|s| s * scale).collect();
+        let predicted = predicted_decrease(normal, &step, damping, scale);
         let step_norm = full_norm * scale;
-        let saved = p.x.clone();
-        apply(p, &step);
-        p.evaluate(false);
+        saved.copy_from_slice(&p.x);
+        apply(p, &step, scale);
+        p.evaluate(true);
         let mut trial = p.energy();
         // Chord corrections with the same factorisation: a straight step along a curved
         // valley of near-inextensible members leaves length errors of second order; one
         // back-substitution per correction pulls them back, the way a second-order
         // correction does in trust-region methods.
         for _ in 0..CORRECTIONS {
-            let before = p.x.clone();
+            normal.gradient_into(p, &mut gradient);
+            let Some(c) = normal.resolve(&gradient) else {
+                break;
+            };
+            before.copy_from_slice(&p.x);
+            apply(p, &c, 1.0);
             p.evaluate(true);
-            let g = normal.gradient_of(p);
-            let Some(c) = normal.resolve(&g) else { break };
-            apply(p, &c);
-            p.evaluate(false);
             let e = p.energy();
             if e.is_finite() && e < trial {
                 trial = e;
             } else {
-                p.x = before;
-                p.evaluate(false);
+                p.x.copy_from_slice(&before);
                 break;
             }
         }
@@ -90,15 +128,17 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
             nu = 2.0;
             p.refresh();
             p.evaluate(true);
+            evaluated = true;
+            assembled = false;
             // The refreshed frames define the next iteration's objective.
             energy = p.energy();
-            // Undamped enough and tiny: the Gauss-Newton step is the certificate.
+            // Undamped enough and tiny: the next, undamped, solve is the certificate.
             if step_norm < limits.tolerance && lambda < 1e-3 {
-                break;
+                certifying = true;
             }
         } else {
-            p.x = saved;
-            p.evaluate(true);
+            p.x.copy_from_slice(&saved);
+            evaluated = false;
             lambda *= nu;
             nu *= 2.0;
             if lambda > MAX_LAMBDA {
@@ -128,12 +168,12 @@ fn predicted_decrease(normal: &NormalEquations, step: &[f64], lambda: f64, t: f6
     -t * gd + 0.5 * t * t * (gd + lambda * dd)
 }
 
-/// Moves every free particle by its block of `step`.
-pub(crate) fn apply(p: &mut Problem, step: &[f64]) {
+/// Moves every free particle by its block of `step` times `scale`.
+pub(crate) fn apply(p: &mut Problem, step: &[f64], scale: f64) {
     for (i, u) in p.unknown.iter().enumerate() {
         if let Some(u) = *u {
             for c in 0..3 {
-                p.x[i][c] += step[3 * u + c];
+                p.x[i][c] += scale * step[3 * u + c];
             }
         }
     }

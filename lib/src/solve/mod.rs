@@ -103,6 +103,11 @@ impl Solver {
 /// Largest number of augmented-Lagrangian updates.
 const MAX_OUTER: usize = 30;
 
+/// The fast solver leaves the multiplier rounds for the physical problem once a round moves
+/// the multipliers by more than this fraction of the round before: the method of multipliers
+/// then converges too slowly to be worth its rounds (see [`augmented_lagrangian`]).
+const SLOW_ROUND: f64 = 0.5;
+
 /// Runs the solver with the stiff rows (weight above their cap) handled by the method of
 /// multipliers: each stiff row of weight `w` is minimised with the weight
 /// `c~ = w c / (w + c)` (c its cap) and its residual shifted by `f / c`, and after each inner
@@ -110,6 +115,17 @@ const MAX_OUTER: usize = 30;
 /// original problem's (`f = w r`), while every inner problem keeps a stiffness ratio of at
 /// most about the cap's: a near-inextensible member no longer makes the solver crawl along
 /// the curved valley of its length constraints.
+///
+/// The rounds converge linearly, and slowly (a rate of at least `w / (w + c)`, above one
+/// half) where stiff rows conflict with each other (lengths no shape meets exactly, as 2 mm
+/// readings give): on the wall the multipliers moved by 0.6 to 0.85 of the last move per
+/// round, and the loop stopped, on a move below the tolerance, about 0.75 mm short of the
+/// physical minimum. The fast solver therefore runs the rounds only while they contract
+/// quickly (each move below [`SLOW_ROUND`] of the last), and then solves the physical
+/// problem (true weights, no shifts) directly from where they left it: Newton on the stiff
+/// rows from a point where their forces are nearly balanced. Its certificate is the physical
+/// problem's. The baseline (dynamic relaxation, whose block-Jacobi steps do suffer the
+/// stiffness ratio) keeps the rounds to the end.
 fn augmented_lagrangian(
     solver: Solver,
     p: &mut Problem,
@@ -134,10 +150,12 @@ fn augmented_lagrangian(
     }
     let mut iterations = 0;
     let mut outcome = None;
+    let mut physical_done = false;
     // Inexact inner solves: each to a tenth of the last multiplier move, never below the
     // tolerance asked for.
     let mut moved = 1e-3f64;
-    for _ in 0..MAX_OUTER {
+    let mut last_moved = f64::INFINITY;
+    for round in 0..MAX_OUTER {
         let budget = limits.max_iterations.saturating_sub(iterations).max(1);
         let inner_tolerance = (0.1 * moved).max(limits.tolerance);
         let o = inner(
@@ -160,19 +178,60 @@ fn augmented_lagrangian(
             p.row_shift[k] = shift;
         }
         let done = o.converged && inner_tolerance <= limits.tolerance && moved < limits.tolerance;
+        tracing::trace!(
+            round,
+            inner = o.iterations,
+            inner_tolerance,
+            moved,
+            step = o.step,
+            converged = o.converged,
+            "augmented-Lagrangian round"
+        );
         outcome = Some(Outcome {
             converged: done,
             iterations,
             ..o
         });
         if done || iterations >= limits.max_iterations {
+            physical_done = solver == Solver::Dr;
             break;
         }
+        if solver == Solver::Fast && round > 0 && moved > SLOW_ROUND * last_moved {
+            break;
+        }
+        last_moved = moved;
     }
     // Report the physical problem: true weights, no shifts.
     for &k in &stiff {
         p.row_weight[k] = p.row_true_weight[k];
         p.row_shift[k] = 0.0;
+    }
+    if solver == Solver::Fast && !physical_done && iterations < limits.max_iterations {
+        let o = inner(
+            p,
+            normal,
+            Limits {
+                max_iterations: limits.max_iterations - iterations,
+                tolerance: limits.tolerance,
+            },
+        );
+        iterations += o.iterations;
+        tracing::trace!(
+            iterations = o.iterations,
+            step = o.step,
+            converged = o.converged,
+            "physical problem"
+        );
+        outcome = Some(Outcome { iterations, ..o });
+    } else if solver == Solver::Fast {
+        // Out of budget inside the rounds: the certificate must still be the physical one.
+        let (step, energy) = certify(p, normal);
+        outcome = Some(Outcome {
+            converged: step < limits.tolerance,
+            iterations,
+            step,
+            energy,
+        });
     }
     p.evaluate(false);
     let mut outcome = outcome.unwrap_or(Outcome {

@@ -212,9 +212,11 @@ impl NormalEquations {
         self.add_geometric(p);
     }
 
-    /// `J^T W r` of the problem's last evaluation (with Jacobian), without the matrix.
-    pub fn gradient_of(&self, p: &Problem) -> Vec<f64> {
-        let mut g = vec![0.0; 3 * p.unknowns];
+    /// `J^T W r` of the problem's last evaluation (with Jacobian), without the matrix, into a
+    /// reused buffer.
+    pub fn gradient_into(&self, p: &Problem, g: &mut Vec<f64>) {
+        g.clear();
+        g.resize(3 * p.unknowns, 0.0);
         for k in 0..p.rows() {
             let (w, r, o) = (p.row_weight[k], p.r[k], p.row_offset[k]);
             for (a, &pa) in p.particles_of(k).iter().enumerate() {
@@ -225,7 +227,6 @@ impl NormalEquations {
                 }
             }
         }
-        g
     }
 
     /// Diagonal entries of the Gauss-Newton part `J^T W J`, three per unknown.

@@ -1,0 +1,200 @@
+//! The fast solver's speed, cold and warm, with its error against the ground truth: one table
+//! for the wall, the 1 104-module net and the 10 224-module net (`docs/bench.md`, "Solver
+//! speed").
+//!
+//! `cargo run --release -p meshtwin-bench --example solver_speed -- wall net-1k net-10k`
+//!
+//! Scenarios up to 2 000 modules get the rod ground truth as `meshtwin bench` makes it (95 %
+//! then 100 % of the shape, 2 mm readings), cached in the system's temporary directory
+//! (`meshtwin-speed-cache/`, the net-1k's takes minutes). Larger ones, whose rod truth takes
+//! hours, get the readings `measure` gives for the designed shape (`displaced`, exact
+//! readings): their error column is then against the designed surface, which is not an
+//! equilibrium of the model.
+//!
+//! Each run is repeated until 0.5 s are spent (at most 15 times, once above 2 000 modules) and
+//! the median wall time reported, beside the mean CPU time of the solving thread (the machine
+//! is shared: wall time also counts other jobs' turns). `cold`: a new reconstructor on the final frame; `warm`: a reconstructor
+//! that reconstructed the 95 % frame, started from that result. With `SAVE=DIR` the final
+//! vertices of every run are written to DIR; with `REF=DIR` the largest distance of each
+//! run's vertices from the saved ones is printed (the "moved" column: did a change of the
+//! solver move the converged geometry?). `REPEAT_S=S` changes the time spent per run.
+
+use std::path::PathBuf;
+use std::time::Instant;
+
+use meshtwin::measure::{displaced, measure};
+use meshtwin::{Frame, Geometry, Options, Reconstructor, Variant};
+use meshtwin_bench::Scenario;
+use meshtwin_bench::run::vertex_error;
+use meshtwin_truth::PhysicsOptions;
+use serde::{Deserialize, Serialize};
+
+/// What a run needs of a scenario's truth.
+#[derive(Serialize, Deserialize)]
+struct Truth {
+    /// The readings of the state a warm start comes from.
+    before: Frame,
+    /// The readings of the final state.
+    frame: Frame,
+    /// The reference vertices of the final state.
+    vertices: Vec<[f64; 3]>,
+    /// "rods" (simulated) or "designed" (the displaced target surface).
+    kind: String,
+}
+
+fn scenario(name: &str) -> Scenario {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../examples/scenes")
+        .join(format!("{name}.scenario.json"));
+    Scenario::read(&p).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
+fn truth(sc: &Scenario) -> Truth {
+    let dir = std::env::temp_dir().join("meshtwin-speed-cache");
+    let path = dir.join(format!("{}.json", sc.name));
+    if let Ok(t) = std::fs::read_to_string(&path)
+        && let Ok(t) = serde_json::from_str(&t)
+    {
+        return t;
+    }
+    let t = if sc.scene.edge_count() <= 2_000 {
+        let gt = meshtwin_bench::truth::ground_truth(sc, &PhysicsOptions::default())
+            .expect("ground truth");
+        eprintln!("{}: ground truth in {:.1} s", sc.name, gt.seconds);
+        Truth {
+            before: gt.before.quantised,
+            frame: gt.state.quantised,
+            vertices: gt.state.vertices,
+            kind: "rods".into(),
+        }
+    } else {
+        let shape = |amount: f64| {
+            displaced(&sc.scene, |p| sc.displacement(p, amount) * sc.falloff(p))
+                .expect("displaced shape")
+        };
+        let (before, after) = (shape(0.95), shape(1.0));
+        Truth {
+            before: measure(&sc.scene, &before).expect("readings"),
+            frame: measure(&sc.scene, &after).expect("readings"),
+            vertices: after.vertices,
+            kind: "designed".into(),
+        }
+    };
+    std::fs::create_dir_all(&dir).ok();
+    std::fs::write(&path, serde_json::to_string(&t).expect("json")).ok();
+    t
+}
+
+/// CPU time this thread has run, seconds (`/proc/thread-self/schedstat`; the machine is shared,
+/// and wall time counts the other jobs' turns); `None` where the kernel does not say.
+fn cpu_seconds() -> Option<f64> {
+    let s = std::fs::read_to_string("/proc/thread-self/schedstat").ok()?;
+    let ns: f64 = s.split_whitespace().next()?.parse().ok()?;
+    Some(ns * 1e-9)
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    v[v.len() / 2]
+}
+
+fn main() {
+    if std::env::var("RUST_LOG").is_ok() {
+        tracing_subscriber::fmt()
+            .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+            .with_writer(std::io::stderr)
+            .init();
+    }
+    let names: Vec<String> = std::env::args().skip(1).collect();
+    let names = if names.is_empty() {
+        vec!["wall".to_string()]
+    } else {
+        names
+    };
+    let save = std::env::var("SAVE").ok().map(PathBuf::from);
+    let reference = std::env::var("REF").ok().map(PathBuf::from);
+    let repeat_s: f64 = std::env::var("REPEAT_S")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(0.5);
+    println!(
+        "| scenario | modules | truth | variant | start | iterations | converged | ms | CPU ms | RMS mm | max mm | energy J | moved mm |"
+    );
+    println!("| --- | ---: | --- | --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |");
+    for name in &names {
+        let sc = scenario(name);
+        let t = truth(&sc);
+        let big = sc.scene.edge_count() > 2_000;
+        for variant in [Variant::Coarse, Variant::Full] {
+            let options = Options {
+                variant,
+                ..Options::default()
+            };
+            for warm in [false, true] {
+                let mut warmed = warm.then(|| {
+                    let mut r = Reconstructor::new(sc.scene.clone());
+                    let g = r.solve(&t.before, &options).expect("warm-up solve");
+                    (r, g)
+                });
+                let mut times = Vec::new();
+                let mut cpu = Vec::new();
+                let spent = Instant::now();
+                let mut last: Option<Geometry> = None;
+                while times.is_empty()
+                    || (!big && spent.elapsed().as_secs_f64() < repeat_s && times.len() < 15)
+                {
+                    let started = Instant::now();
+                    let cpu_started = cpu_seconds();
+                    let g = match warmed.as_mut() {
+                        Some((r, before)) => {
+                            r.warm_start_from(before, variant);
+                            r.solve(&t.frame, &options)
+                        }
+                        None => Reconstructor::new(sc.scene.clone()).solve(&t.frame, &options),
+                    }
+                    .expect("solve");
+                    times.push(started.elapsed().as_secs_f64());
+                    if let (Some(a), Some(b)) = (cpu_started, cpu_seconds()) {
+                        cpu.push(b - a);
+                    }
+                    last = Some(g);
+                }
+                let g = last.expect("one run");
+                let (rms, max) = vertex_error(&sc, &g.vertices, &t.vertices);
+                let variant_name = meshtwin_bench::run::variant_name(variant);
+                let start = if warm { "warm" } else { "cold" };
+                let file = format!("{name}-{variant_name}-{start}.json");
+                if let Some(dir) = &save {
+                    std::fs::create_dir_all(dir).ok();
+                    std::fs::write(dir.join(&file), serde_json::to_string(&g.vertices).unwrap())
+                        .expect("save vertices");
+                }
+                let moved = reference
+                    .as_ref()
+                    .and_then(|dir| std::fs::read_to_string(dir.join(&file)).ok())
+                    .and_then(|s| serde_json::from_str::<Vec<[f64; 3]>>(&s).ok())
+                    .map(|old| {
+                        let (_, max) = vertex_error(&sc, &g.vertices, &old);
+                        format!("{:.3}", max * 1e3)
+                    })
+                    .unwrap_or_else(|| "-".into());
+                let cpu_mean = if cpu.is_empty() {
+                    "-".to_string()
+                } else {
+                    format!("{:.2}", cpu.iter().sum::<f64>() / cpu.len() as f64 * 1e3)
+                };
+                let energy: f64 = g.residuals.terms.values().map(|t| t.energy).sum();
+                println!(
+                    "| {name} | {} | {} | {variant_name} | {start} | {} | {} | {:.2} | {cpu_mean} | {:.2} | {:.2} | {energy:.6e} | {moved} |",
+                    sc.scene.edge_count(),
+                    t.kind,
+                    g.iterations,
+                    if g.converged { "yes" } else { "no" },
+                    median(times) * 1e3,
+                    rms * 1e3,
+                    max * 1e3,
+                );
+            }
+        }
+    }
+}
