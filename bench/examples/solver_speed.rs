@@ -13,11 +13,14 @@
 //!
 //! Each run is repeated until 0.5 s are spent (at most 15 times, once above 2 000 modules) and
 //! the median wall time reported, beside the mean CPU time of the solving thread (the machine
-//! is shared: wall time also counts other jobs' turns). `cold`: a new reconstructor on the final frame; `warm`: a reconstructor
-//! that reconstructed the 95 % frame, started from that result. With `SAVE=DIR` the final
+//! is shared: wall time also counts other jobs' turns). `cold`: a new reconstructor on the
+//! final frame (symbolic factorisations included); `warm`: a reconstructor that has just
+//! reconstructed the 95 % frame (not timed), as in a stream. With `SAVE=DIR` the final
 //! vertices of every run are written to DIR; with `REF=DIR` the largest distance of each
 //! run's vertices from the saved ones is printed (the "moved" column: did a change of the
-//! solver move the converged geometry?). `REPEAT_S=S` changes the time spent per run.
+//! solver move the converged geometry?). `REPEAT_S=S` changes the time spent per run;
+//! `RUNS=full-cold,coarse-warm` keeps only those runs; `TOL=M` sets the solver's tolerance
+//! (metres; default the library's).
 
 use std::path::PathBuf;
 use std::time::Instant;
@@ -117,6 +120,10 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(0.5);
+    let tolerance = std::env::var("TOL")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(Options::default().tolerance);
     println!(
         "| scenario | modules | truth | variant | start | iterations | converged | ms | CPU ms | RMS mm | max mm | energy J | moved mm |"
     );
@@ -128,14 +135,17 @@ fn main() {
         for variant in [Variant::Coarse, Variant::Full] {
             let options = Options {
                 variant,
+                tolerance,
                 ..Options::default()
             };
             for warm in [false, true] {
-                let mut warmed = warm.then(|| {
-                    let mut r = Reconstructor::new(sc.scene.clone());
-                    let g = r.solve(&t.before, &options).expect("warm-up solve");
-                    (r, g)
-                });
+                let variant_name = meshtwin_bench::run::variant_name(variant);
+                let start = if warm { "warm" } else { "cold" };
+                if let Ok(runs) = std::env::var("RUNS")
+                    && !runs.split(',').any(|r| r == format!("{variant_name}-{start}"))
+                {
+                    continue;
+                }
                 let mut times = Vec::new();
                 let mut cpu = Vec::new();
                 let spent = Instant::now();
@@ -143,16 +153,15 @@ fn main() {
                 while times.is_empty()
                     || (!big && spent.elapsed().as_secs_f64() < repeat_s && times.len() < 15)
                 {
+                    // Warm: a reconstructor that has just reconstructed the 95 % frame, as in a
+                    // stream (its result and its multipliers carry over); not timed.
+                    let mut r = Reconstructor::new(sc.scene.clone());
+                    if warm {
+                        r.solve(&t.before, &options).expect("warm-up solve");
+                    }
                     let started = Instant::now();
                     let cpu_started = cpu_seconds();
-                    let g = match warmed.as_mut() {
-                        Some((r, before)) => {
-                            r.warm_start_from(before, variant);
-                            r.solve(&t.frame, &options)
-                        }
-                        None => Reconstructor::new(sc.scene.clone()).solve(&t.frame, &options),
-                    }
-                    .expect("solve");
+                    let g = r.solve(&t.frame, &options).expect("solve");
                     times.push(started.elapsed().as_secs_f64());
                     if let (Some(a), Some(b)) = (cpu_started, cpu_seconds()) {
                         cpu.push(b - a);
@@ -161,8 +170,6 @@ fn main() {
                 }
                 let g = last.expect("one run");
                 let (rms, max) = vertex_error(&sc, &g.vertices, &t.vertices);
-                let variant_name = meshtwin_bench::run::variant_name(variant);
-                let start = if warm { "warm" } else { "cold" };
                 let file = format!("{name}-{variant_name}-{start}.json");
                 if let Some(dir) = &save {
                     std::fs::create_dir_all(dir).ok();

@@ -98,6 +98,10 @@ pub struct Reconstructor {
     coarse_normal: NormalEquations,
     refine_normal: NormalEquations,
     previous: Option<(Variant, Vertices, Members)>,
+    /// The stiff rows' multipliers (as residual shifts) at the end of the last refinement this
+    /// reconstructor ran, for the next warm start; `None` after a reset or a warm start from
+    /// a geometry given from outside.
+    refine_shift: Option<Vec<f64>>,
     last_sensed: Vec<Option<Sensed>>,
     start_normals: Vec<Option<[f64; 3]>>,
     /// Called on the refinement problem after its rows are built and before it is solved:
@@ -122,6 +126,7 @@ impl Reconstructor {
             coarse_normal: NormalEquations::default(),
             refine_normal: NormalEquations::default(),
             previous: None,
+            refine_shift: None,
             scene,
             start_normals,
             refine_hook: None,
@@ -137,12 +142,15 @@ impl Reconstructor {
     /// Forgets the previous result: the next frame starts cold.
     pub fn reset(&mut self) {
         self.previous = None;
+        self.refine_shift = None;
     }
 
     /// Starts the next frame from a given geometry (e.g. one received from elsewhere) instead
     /// of the previous result. Its member polylines must have this scene's point counts.
     pub fn warm_start_from(&mut self, geometry: &Geometry, variant: Variant) {
         self.previous = Some((variant, geometry.vertices.clone(), geometry.members.clone()));
+        // The multipliers belong to this reconstructor's own last result, not to this one.
+        self.refine_shift = None;
     }
 
     /// The refinement problem that [`Reconstructor::solve`] with the full variant would solve
@@ -154,6 +162,7 @@ impl Reconstructor {
         options: &Options,
     ) -> Result<ExportedProblem> {
         let previous = self.previous.clone();
+        let refine_shift = self.refine_shift.clone();
         let last_sensed = self.last_sensed.clone();
         self.capture = Some(None);
         let solved = self.solve(
@@ -165,6 +174,7 @@ impl Reconstructor {
         );
         let captured = self.capture.take().flatten();
         self.previous = previous;
+        self.refine_shift = refine_shift;
         self.last_sensed = last_sensed;
         solved?;
         captured.ok_or_else(|| crate::Error::Invalid {
@@ -249,8 +259,13 @@ impl Reconstructor {
         };
         let (vertices, members, outcome, problem) = match (warm, options.variant) {
             (Some((verts, members)), Variant::Full) => {
+                // Warm: the stiff rows' multipliers start from the last frame's (fast solver).
+                let shift = match options.solver {
+                    Solver::Fast => self.refine_shift.take().unwrap_or_default(),
+                    Solver::Dr => Vec::new(),
+                };
                 let (prob, outcome) = self.refine(
-                    &verts, &members, &sensed, &weight, &layouts, options, limits,
+                    &verts, &members, &sensed, &weight, &layouts, options, limits, shift,
                 );
                 iterations += outcome.iterations;
                 let (v, m) = split(&prob, &layouts, self.scene.vertices.len());
@@ -271,7 +286,14 @@ impl Reconstructor {
                     (verts, members, coarse_outcome, coarse)
                 } else {
                     let (prob, outcome) = self.refine(
-                        &verts, &members, &sensed, &weight, &layouts, options, limits,
+                        &verts,
+                        &members,
+                        &sensed,
+                        &weight,
+                        &layouts,
+                        options,
+                        limits,
+                        Vec::new(),
                     );
                     iterations += outcome.iterations;
                     let (v, m) = split(&prob, &layouts, self.scene.vertices.len());
@@ -332,6 +354,7 @@ impl Reconstructor {
             warnings.push(
                 "the solve produced a non-finite position; the start geometry is returned".into(),
             );
+            self.refine_shift = None;
             let v = self.start_positions();
             let m = self.interpolate(&v, &sensed, &layouts);
             (v, m)
@@ -583,6 +606,7 @@ impl Reconstructor {
         layouts: &[MemberLayout],
         options: &Options,
         limits: Limits,
+        warm_shift: Vec<f64>,
     ) -> (Problem, Outcome) {
         let p = self.scene.module.clone();
         let topo = self.scene.topology().clone();
@@ -717,7 +741,10 @@ impl Reconstructor {
             };
             return (prob, outcome);
         }
+        prob.warm_shift = warm_shift;
         let outcome = run(options.solver, &mut prob, &mut self.refine_normal, limits);
+        self.refine_shift = (options.solver == Solver::Fast && prob.final_shift.len() == prob.rows())
+            .then(|| prob.final_shift.clone());
         (prob, outcome)
     }
 }

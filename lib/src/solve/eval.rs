@@ -110,6 +110,12 @@ pub(crate) struct Problem {
     /// A spring's tension or compression is the constraint force of the near-inextensible
     /// members; leaving it out (plain Gauss-Newton) makes buckled members converge linearly.
     pub geometric: Vec<(usize, f64, [f64; 3])>,
+    /// Residual shifts (multipliers over caps, `f / c`) the stiff rows' multiplier rounds start
+    /// from, one per row: the last frame's, for a warm start. Empty: start from zero.
+    pub warm_shift: Vec<f64>,
+    /// The stiff rows' shifts at the end of a solve (`w r / c` of the physical problem), one
+    /// per row (zero for the others), for the next frame's [`Problem::warm_shift`].
+    pub final_shift: Vec<f64>,
 }
 
 fn v3(a: [f64; 3]) -> V3 {

@@ -143,10 +143,11 @@ fn augmented_lagrangian(
         return inner(p, normal, limits);
     }
     let mut force = vec![0.0; stiff.len()];
+    let warm = p.warm_shift.len() == p.rows() && p.warm_shift.iter().all(|s| s.is_finite());
     for &k in &stiff {
         let (w, c) = (p.row_true_weight[k], p.row_cap[k]);
         p.row_weight[k] = w * c / (w + c);
-        p.row_shift[k] = 0.0;
+        p.row_shift[k] = if warm { p.warm_shift[k] } else { 0.0 };
     }
     let mut iterations = 0;
     let mut outcome = None;
@@ -234,6 +235,11 @@ fn augmented_lagrangian(
         });
     }
     p.evaluate(false);
+    p.final_shift = vec![0.0; p.rows()];
+    for &k in &stiff {
+        let shift = p.row_weight[k] * p.r[k] / p.row_cap[k];
+        p.final_shift[k] = if shift.is_finite() { shift } else { 0.0 };
+    }
     let mut outcome = outcome.unwrap_or(Outcome {
         converged: false,
         iterations,
