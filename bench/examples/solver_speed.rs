@@ -127,7 +127,9 @@ fn main() {
     println!(
         "| scenario | modules | truth | variant | start | iterations | converged | ms | CPU ms | RMS mm | max mm | energy J | moved mm |"
     );
-    println!("| --- | ---: | --- | --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |");
+    println!(
+        "| --- | ---: | --- | --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |"
+    );
     for name in &names {
         let sc = scenario(name);
         let t = truth(&sc);
@@ -142,7 +144,9 @@ fn main() {
                 let variant_name = meshtwin_bench::run::variant_name(variant);
                 let start = if warm { "warm" } else { "cold" };
                 if let Ok(runs) = std::env::var("RUNS")
-                    && !runs.split(',').any(|r| r == format!("{variant_name}-{start}"))
+                    && !runs
+                        .split(',')
+                        .any(|r| r == format!("{variant_name}-{start}"))
                 {
                     continue;
                 }

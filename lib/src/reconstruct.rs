@@ -743,8 +743,9 @@ impl Reconstructor {
         }
         prob.warm_shift = warm_shift;
         let outcome = run(options.solver, &mut prob, &mut self.refine_normal, limits);
-        self.refine_shift = (options.solver == Solver::Fast && prob.final_shift.len() == prob.rows())
-            .then(|| prob.final_shift.clone());
+        self.refine_shift = (options.solver == Solver::Fast
+            && prob.final_shift.len() == prob.rows())
+        .then(|| prob.final_shift.clone());
         (prob, outcome)
     }
 }
