@@ -23,19 +23,103 @@ pub fn crc16(body: &[u8]) -> u16 {
     FRAME_CRC.checksum(body)
 }
 
+/// CRC-16/IBM-SDLC lookup table (reflected polynomial 0x8408), for byte-at-a-time updates.
+const CRC_TABLE: [u16; 256] = {
+    let mut t = [0u16; 256];
+    let mut i = 0;
+    while i < 256 {
+        let mut c = i as u16;
+        let mut k = 0;
+        while k < 8 {
+            c = if c & 1 != 0 { (c >> 1) ^ 0x8408 } else { c >> 1 };
+            k += 1;
+        }
+        t[i] = c;
+        i += 1;
+    }
+    t
+};
+
+/// Start value of a running CRC ([`crc16_update`]); the CRC is `!state` at the end.
+pub const CRC_INIT: u16 = 0xFFFF;
+
+/// Folds one byte into a running CRC-16/IBM-SDLC state (start with [`CRC_INIT`], finish with
+/// `!state`): the same value as [`crc16`] over the same bytes.
+#[inline]
+pub fn crc16_update(state: u16, byte: u8) -> u16 {
+    (state >> 8) ^ CRC_TABLE[((state ^ byte as u16) & 0xFF) as usize]
+}
+
+/// COBS-encodes the concatenation of `parts` followed by its CRC-16 (little-endian) and the
+/// 0x00 delimiter, handing each output byte to `store(offset, byte)` (offsets below `cap`,
+/// each code byte stored once its block is complete). Returns the frame length, or `None`
+/// (some bytes stored, the caller discards them) when the frame would not fit in `cap` bytes.
+///
+/// One pass, no intermediate buffer: this is how a module queues a frame straight into a
+/// port's output ring.
+#[inline]
+pub fn encode_parts(
+    parts: &[&[u8]],
+    cap: usize,
+    mut store: impl FnMut(usize, u8),
+) -> Option<usize> {
+    if cap < 2 {
+        return None;
+    }
+    let mut crc = CRC_INIT;
+    // Offset of the open block's code byte, next free offset, and the open block's code.
+    let mut code_at = 0usize;
+    let mut w = 1usize;
+    let mut code = 1u8;
+    let mut put = |b: u8, code_at: &mut usize, w: &mut usize, code: &mut u8| -> bool {
+        if b == 0 {
+            store(*code_at, *code);
+            *code_at = *w;
+            *w += 1;
+            *code = 1;
+        } else {
+            if *w >= cap {
+                return false;
+            }
+            store(*w, b);
+            *w += 1;
+            *code += 1;
+            if *code == 0xFF {
+                store(*code_at, *code);
+                *code_at = *w;
+                *w += 1;
+                *code = 1;
+            }
+        }
+        *w < cap
+    };
+    for part in parts {
+        for &b in *part {
+            crc = crc16_update(crc, b);
+            if !put(b, &mut code_at, &mut w, &mut code) {
+                return None;
+            }
+        }
+    }
+    let [lo, hi] = (!crc).to_le_bytes();
+    if !put(lo, &mut code_at, &mut w, &mut code) || !put(hi, &mut code_at, &mut w, &mut code) {
+        return None;
+    }
+    store(code_at, code);
+    // The delimiter (`put` left room for it).
+    store(w, 0);
+    Some(w + 1)
+}
+
 /// Frames an encoded body: appends the CRC, COBS-encodes and appends the delimiter.
 pub fn frame_body(body: &[u8]) -> WireFrame {
     debug_assert!(body.len() <= MAX_BODY, "body over MAX_BODY");
-    let mut raw = [0u8; MAX_BODY + CRC_LEN];
     let n = body.len().min(MAX_BODY);
-    raw[..n].copy_from_slice(&body[..n]);
-    raw[n..n + CRC_LEN].copy_from_slice(&crc16(&body[..n]).to_le_bytes());
     let mut out = [0u8; MAX_WIRE];
     // Cannot fail: MAX_WIRE is the COBS worst case for MAX_BODY + CRC_LEN bytes plus the delimiter.
-    let len = cobs::try_encode(&raw[..n + CRC_LEN], &mut out[..MAX_WIRE - 1]).unwrap_or(0);
-    out[len] = 0;
+    let len = encode_parts(&[&body[..n]], MAX_WIRE, |i, b| out[i] = b).unwrap_or(0);
     let mut v = WireFrame::new();
-    let _ = v.extend_from_slice(&out[..len + 1]);
+    let _ = v.extend_from_slice(&out[..len]);
     v
 }
 
@@ -91,11 +175,28 @@ pub fn decode_frame(wire: &[u8]) -> Result<Packet, DecodeError> {
 
 /// Accumulates bytes from one port and yields a packet (or an error) at each delimiter.
 ///
-/// Idle delimiters (empty frames) are skipped; a frame that overflows the buffer is dropped and
-/// reported once, at its delimiter.
+/// COBS is undone and the CRC computed as the bytes arrive, so a frame's delimiter costs only
+/// the final checks: the body is then available in place ([`FrameDecoder::push_body`],
+/// [`FrameDecoder::body`]) without a copy. Accepts exactly what [`unframe`] accepts, with the
+/// same errors. Idle delimiters (empty frames) are skipped; a frame that overflows the buffer
+/// is dropped and reported once, at its delimiter.
 #[derive(Debug, Clone)]
 pub struct FrameDecoder {
-    buf: heapless::Vec<u8, MAX_WIRE>,
+    /// Decoded bytes: body then CRC.
+    out: [u8; MAX_BODY + CRC_LEN],
+    /// Decoded bytes held.
+    len: usize,
+    /// COBS bytes of the open frame.
+    raw: usize,
+    /// Data bytes still to come in the open COBS block (0: the next byte is a code byte).
+    left: u8,
+    /// Code byte of the last block opened (0 before the first).
+    code: u8,
+    /// Running CRC over the decoded bytes except the last two (which may be the CRC).
+    crc: u16,
+    /// The decoded frame outgrew the body and CRC (a COBS error at the delimiter).
+    too_long: bool,
+    /// The COBS bytes outgrew [`MAX_WIRE`] (reported as oversized at the delimiter).
     overflow: bool,
 }
 
@@ -109,34 +210,120 @@ impl FrameDecoder {
     /// An empty decoder.
     pub const fn new() -> Self {
         Self {
-            buf: heapless::Vec::new(),
+            out: [0; MAX_BODY + CRC_LEN],
+            len: 0,
+            raw: 0,
+            left: 0,
+            code: 0,
+            crc: CRC_INIT,
+            too_long: false,
             overflow: false,
         }
     }
 
-    /// Feeds one byte; returns a result when the byte closes a non-empty frame.
-    pub fn push(&mut self, byte: u8) -> Option<Result<Packet, DecodeError>> {
+    /// Forgets any frame in progress.
+    pub fn clear(&mut self) {
+        self.len = 0;
+        self.raw = 0;
+        self.left = 0;
+        self.code = 0;
+        self.crc = CRC_INIT;
+        self.too_long = false;
+        self.overflow = false;
+    }
+
+    #[inline]
+    fn emit(&mut self, b: u8) {
+        if self.len >= self.out.len() {
+            self.too_long = true;
+            return;
+        }
+        if self.len >= CRC_LEN {
+            self.crc = crc16_update(self.crc, self.out[self.len - CRC_LEN]);
+        }
+        self.out[self.len] = b;
+        self.len += 1;
+    }
+
+    /// Feeds one byte; at a delimiter closing a non-empty frame returns the body length
+    /// ([`FrameDecoder::body`] holds the body until the next byte is pushed) or the error.
+    #[inline]
+    pub fn push_body(&mut self, byte: u8) -> Option<Result<usize, DecodeError>> {
         if byte != 0 {
-            if self.buf.push(byte).is_err() {
+            if self.raw == 0 {
+                // A new frame: forget what the previous one left.
+                self.len = 0;
+                self.crc = CRC_INIT;
+            }
+            self.raw = self.raw.saturating_add(1);
+            if self.raw > MAX_WIRE - 1 {
                 self.overflow = true;
+                return None;
+            }
+            if self.left == 0 {
+                // A code byte: the block before it ends with an implied zero unless it was a
+                // full (0xFF) block.
+                if self.code != 0 && self.code != 0xFF {
+                    self.emit(0);
+                }
+                self.code = byte;
+                self.left = byte - 1;
+            } else {
+                self.emit(byte);
+                self.left -= 1;
             }
             return None;
         }
-        if self.overflow {
-            self.overflow = false;
-            self.buf.clear();
-            return Some(Err(DecodeError::Oversized { max: MAX_WIRE }));
-        }
-        if self.buf.is_empty() {
+        if self.raw == 0 {
             return None;
         }
-        let r = decode_frame(&self.buf);
-        self.buf.clear();
+        let r = self.finish();
+        let len = self.len;
+        self.clear();
+        // Keep the body readable until the next frame starts.
+        self.len = len;
         Some(r)
+    }
+
+    fn finish(&self) -> Result<usize, DecodeError> {
+        if self.overflow {
+            return Err(DecodeError::Oversized { max: MAX_WIRE });
+        }
+        if self.left != 0 || self.too_long {
+            return Err(DecodeError::Cobs);
+        }
+        // The encoder closes a full block with an empty one: a frame ending on it is not its.
+        if self.code == 0xFF {
+            return Err(DecodeError::NonCanonicalCobs);
+        }
+        if self.len < 2 + CRC_LEN {
+            return Err(DecodeError::Short { len: self.len });
+        }
+        let body_len = self.len - CRC_LEN;
+        let found = u16::from_le_bytes([self.out[body_len], self.out[body_len + 1]]);
+        let computed = !self.crc;
+        if found != computed {
+            return Err(DecodeError::Crc { found, computed });
+        }
+        Ok(body_len)
+    }
+
+    /// The body of the frame [`FrameDecoder::push_body`] last returned `Ok(len)` for is
+    /// `body()[..len]`.
+    pub fn body(&self) -> &[u8] {
+        &self.out[..self.len.saturating_sub(CRC_LEN)]
+    }
+
+    /// Feeds one byte; returns a result when the byte closes a non-empty frame.
+    pub fn push(&mut self, byte: u8) -> Option<Result<Packet, DecodeError>> {
+        match self.push_body(byte)? {
+            Ok(n) => Some(Packet::decode(&self.out[..n])),
+            Err(e) => Some(Err(e)),
+        }
     }
 
     /// Bytes held of a frame not yet closed.
     pub fn pending(&self) -> usize {
-        self.buf.len()
+        self.raw.min(MAX_WIRE)
     }
 }

@@ -10,7 +10,7 @@ use heapless::Deque;
 use crate::calibration::{BandCalibration, PAGE_SIZE, StoredState};
 use crate::config::Settings;
 use crate::control::{BandController, ControlParams, ControlState};
-use crate::frame::{FrameDecoder, encode_frame};
+use crate::frame::{FrameDecoder, encode_parts};
 use crate::ladder::Pull;
 use crate::packet::*;
 use crate::scan::{ScanAction, Scanner};
@@ -19,8 +19,9 @@ use crate::wire::DecodeError;
 
 /// Firmware version reported by identify.
 pub const FIRMWARE_VERSION: [u8; 2] = [0, 1];
-/// Bytes of output buffered per port.
+/// Bytes of output buffered per port (a power of two).
 pub const TX_CAPACITY: usize = 16 * 1024;
+const _: () = assert!(TX_CAPACITY.is_power_of_two());
 /// A neighbour not heard from for this many hello periods is forgotten.
 pub const NEIGHBOUR_EXPIRY_PERIODS: u64 = 3;
 
@@ -85,15 +86,94 @@ struct Sweep {
     pending: u8,
     deadline_us: u64,
     incomplete: bool,
-    batch: heapless::Vec<Record, MAX_RECORDS>,
+    /// Records not yet sent up, encoded as they go on the wire ([`Query::record_len`] each).
+    batch: heapless::Vec<u8, { MAX_BODY - SWEEP_REPLY_HEADER }>,
+    /// Records in `batch`.
+    count: u8,
+}
+
+/// One port's output: a ring of wire bytes, frames COBS-encoded straight into it.
+struct TxQueue {
+    buf: [u8; TX_CAPACITY],
+    head: usize,
+    len: usize,
+}
+
+impl TxQueue {
+    const MASK: usize = TX_CAPACITY - 1;
+
+    const fn new() -> Self {
+        Self {
+            buf: [0; TX_CAPACITY],
+            head: 0,
+            len: 0,
+        }
+    }
+
+    fn clear(&mut self) {
+        self.head = 0;
+        self.len = 0;
+    }
+
+    fn len(&self) -> usize {
+        self.len
+    }
+
+    fn is_empty(&self) -> bool {
+        self.len == 0
+    }
+
+    /// Queues the frame of the body made of `parts` (CRC, COBS and delimiter added); false,
+    /// and nothing queued, when it does not fit.
+    fn push_frame(&mut self, parts: &[&[u8]]) -> bool {
+        let free = TX_CAPACITY - self.len;
+        let tail = (self.head + self.len) & Self::MASK;
+        let buf = &mut self.buf;
+        match encode_parts(parts, free, |i, b| buf[(tail + i) & Self::MASK] = b) {
+            Some(n) => {
+                self.len += n;
+                true
+            }
+            None => false,
+        }
+    }
+
+    /// Moves up to `out.len()` queued bytes into `out` (with `at_delimiter`, no further than
+    /// the first frame delimiter); returns how many.
+    fn pop(&mut self, out: &mut [u8], at_delimiter: bool) -> usize {
+        let mut n = out.len().min(self.len);
+        let first = n.min(TX_CAPACITY - self.head);
+        if at_delimiter {
+            let (a, b) = (
+                &self.buf[self.head..self.head + first],
+                &self.buf[..n - first],
+            );
+            if let Some(k) = a.iter().chain(b).position(|&x| x == 0) {
+                n = k + 1;
+            }
+        }
+        let first = n.min(TX_CAPACITY - self.head);
+        out[..first].copy_from_slice(&self.buf[self.head..self.head + first]);
+        out[first..n].copy_from_slice(&self.buf[..n - first]);
+        self.head = (self.head + n) & Self::MASK;
+        self.len -= n;
+        n
+    }
 }
 
 /// One T-Module's firmware logic.
 pub struct Module {
+    /// Per-port frame decoders: a frame's body is handled where it was decoded.
+    rx: [FrameDecoder; PORT_COUNT],
+    node: Node,
+}
+
+/// Everything of a module but its frame decoders (so that a body held by a decoder can be
+/// handled without copying it out).
+struct Node {
     config: ModuleConfig,
     state: StoredState,
-    rx: [FrameDecoder; PORT_COUNT],
-    tx: [Deque<u8, TX_CAPACITY>; PORT_COUNT],
+    tx: [TxQueue; PORT_COUNT],
     neighbours: [Option<(Neighbour, u64)>; UART_PORTS],
     next_hello_us: u64,
     scanner: Scanner,
@@ -104,6 +184,8 @@ pub struct Module {
     actions: Deque<Action, 16>,
     stats: Stats,
     started_us: u64,
+    /// Encoding space for bodies built here (replies), reused rather than zeroed per frame.
+    scratch: [u8; MAX_BODY],
 }
 
 impl Module {
@@ -118,12 +200,126 @@ impl Module {
     /// 94 KB: building it at run time would need that much stack). Call [`Module::start`]
     /// before use.
     pub const fn new_static(config: ModuleConfig) -> Self {
+        Self {
+            rx: [const { FrameDecoder::new() }; PORT_COUNT],
+            node: Node::new_static(config),
+        }
+    }
+
+    /// (Re)starts the module in place at `now_us` with `config` and the calibration page read
+    /// from flash (if valid): clears queues, neighbours, sweeps and readings.
+    pub fn start(&mut self, config: ModuleConfig, page: Option<&[u8; PAGE_SIZE]>, now_us: u64) {
+        for r in &mut self.rx {
+            r.clear();
+        }
+        self.node.start(config, page, now_us);
+    }
+
+    /// Module ID.
+    pub fn id(&self) -> u64 {
+        self.node.config.id
+    }
+
+    /// Static description.
+    pub fn config(&self) -> &ModuleConfig {
+        &self.node.config
+    }
+
+    /// Diagnostic counters.
+    pub fn stats(&self) -> &Stats {
+        &self.node.stats
+    }
+
+    /// Current settings.
+    pub fn settings(&self) -> &Settings {
+        &self.node.state.settings
+    }
+
+    /// Current calibration.
+    pub fn calibration(&self) -> &[BandCalibration; BANDS] {
+        &self.node.state.bands
+    }
+
+    /// The neighbour table learnt from hello frames.
+    pub fn neighbours(&self) -> NeighbourTable {
+        self.node.neighbours()
+    }
+
+    /// State of the band controllers.
+    pub fn control_states(&self) -> [ControlState; BANDS] {
+        core::array::from_fn(|b| self.node.controllers[b].state())
+    }
+
+    /// A reading is stale after three scan periods (or three scan durations) plus 1 ms.
+    pub fn stale_us(&self) -> u64 {
+        self.node.stale_us()
+    }
+
+    /// Feeds bytes received on `port` (0..=3 UART, 4 USB) at `now_us`.
+    ///
+    /// A frame is handled at its delimiter, from its decoder's buffer: a routed packet passing
+    /// through is re-framed from its received bytes with the hop counter and return path
+    /// patched, and sweep records are appended to the batch as they came, so no [`Packet`]
+    /// value is built on the way.
+    pub fn receive(&mut self, port: u8, bytes: &[u8], now_us: u64) {
+        let Module { rx, node } = self;
+        let Some(rx) = rx.get_mut(port as usize) else {
+            return;
+        };
+        for &b in bytes {
+            match rx.push_body(b) {
+                None => {}
+                Some(Ok(n)) => node.on_body(port, &rx.body()[..n], now_us),
+                Some(Err(e)) => node.bad_frame(e),
+            }
+        }
+    }
+
+    /// Hands over one conversion of ADC inputs 0 (probe A) and 1 (probe B).
+    pub fn adc_sample(&mut self, a: u16, b: u16) {
+        self.node.scanner.sample(a, b);
+    }
+
+    /// Bytes waiting to be sent on `port`.
+    pub fn tx_len(&self, port: u8) -> usize {
+        self.node.tx.get(port as usize).map_or(0, |q| q.len())
+    }
+
+    /// Moves up to `out.len()` bytes to send on `port` into `out`; returns how many.
+    pub fn pop_tx(&mut self, port: u8, out: &mut [u8]) -> usize {
+        self.node
+            .tx
+            .get_mut(port as usize)
+            .map_or(0, |q| q.pop(out, false))
+    }
+
+    /// Moves bytes to send on `port` into `out`, stopping after the first frame delimiter
+    /// (0x00) or when `out` is full; returns how many. Suits DMA of one frame at a time.
+    pub fn pop_tx_frame(&mut self, port: u8, out: &mut [u8]) -> usize {
+        self.node
+            .tx
+            .get_mut(port as usize)
+            .map_or(0, |q| q.pop(out, true))
+    }
+
+    /// When the module next needs [`Module::poll`] without new input.
+    pub fn next_deadline_us(&self) -> u64 {
+        self.node.next_deadline_us()
+    }
+
+    /// Runs timers and the scan; returns the next hardware action, or `None` when idle.
+    pub fn poll(&mut self, now_us: u64) -> Option<Action> {
+        self.node.poll(now_us)
+    }
+}
+
+impl Node {
+    const fn new_static(config: ModuleConfig) -> Self {
         let s = Settings::DEFAULT;
         Self {
             config,
             state: StoredState::DEFAULT,
-            rx: [const { FrameDecoder::new() }; PORT_COUNT],
-            tx: [const { Deque::new() }; PORT_COUNT],
+            tx: [const { TxQueue::new() }; PORT_COUNT],
             neighbours: [None; UART_PORTS],
             next_hello_us: 0,
             scanner: Scanner::new(s.settle_us, s.oversample, s.scan_period_us, 0),
@@ -141,21 +337,17 @@ impl Module {
                 last_error: None,
             },
             started_us: 0,
+            scratch: [0; MAX_BODY],
         }
     }
 
-    /// (Re)starts the module in place at `now_us` with `config` and the calibration page read
-    /// from flash (if valid): clears queues, neighbours, sweeps and readings.
-    pub fn start(&mut self, config: ModuleConfig, page: Option<&[u8; PAGE_SIZE]>, now_us: u64) {
+    fn start(&mut self, config: ModuleConfig, page: Option<&[u8; PAGE_SIZE]>, now_us: u64) {
         let state = page
             .and_then(|p| StoredState::from_page(p).ok())
             .unwrap_or_default();
         let s = state.settings;
         self.config = config;
         self.state = state;
-        for r in &mut self.rx {
-            *r = FrameDecoder::new();
-        }
         for q in &mut self.tx {
             q.clear();
         }
@@ -174,45 +366,31 @@ impl Module {
         self.apply_settings();
     }
 
-    /// Module ID.
-    pub fn id(&self) -> u64 {
-        self.config.id
+    fn bad_frame(&mut self, e: DecodeError) {
+        self.stats.frames_bad += 1;
+        self.stats.last_error = Some(e);
     }
 
-    /// Static description.
-    pub fn config(&self) -> &ModuleConfig {
-        &self.config
-    }
-
-    /// Diagnostic counters.
-    pub fn stats(&self) -> &Stats {
-        &self.stats
-    }
-
-    /// Current settings.
-    pub fn settings(&self) -> &Settings {
-        &self.state.settings
-    }
-
-    /// Current calibration.
-    pub fn calibration(&self) -> &[BandCalibration; BANDS] {
-        &self.state.bands
+    fn on_body(&mut self, port: u8, body: &[u8], now_us: u64) {
+        match PacketRef::parse(body) {
+            Ok(p) => {
+                self.stats.frames_in += 1;
+                self.handle(port, p, now_us);
+            }
+            Err(e) => self.bad_frame(e),
+        }
     }
 
     /// The neighbour table learnt from hello frames.
-    pub fn neighbours(&self) -> NeighbourTable {
+    fn neighbours(&self) -> NeighbourTable {
         NeighbourTable {
             ports: self.neighbours.map(|n| n.map(|(n, _)| n)),
         }
     }
 
     /// State of the band controllers.
-    pub fn control_states(&self) -> [ControlState; BANDS] {
-        core::array::from_fn(|b| self.controllers[b].state())
-    }
-
     /// A reading is stale after three scan periods (or three scan durations) plus 1 ms.
-    pub fn stale_us(&self) -> u64 {
+    fn stale_us(&self) -> u64 {
         let s = &self.state.settings;
         let duration = 8 * (s.settle_us as u64 + 4 * s.oversample as u64);
         3 * (s.scan_period_us as u64).max(duration) + 1_000
@@ -231,67 +409,8 @@ impl Module {
         }
     }
 
-    /// Feeds bytes received on `port` (0..=3 UART, 4 USB) at `now_us`.
-    pub fn receive(&mut self, port: u8, bytes: &[u8], now_us: u64) {
-        if port as usize >= PORT_COUNT {
-            return;
-        }
-        for &b in bytes {
-            match self.rx[port as usize].push(b) {
-                None => {}
-                Some(Ok(p)) => {
-                    self.stats.frames_in += 1;
-                    self.handle(port, p, now_us);
-                }
-                Some(Err(e)) => {
-                    self.stats.frames_bad += 1;
-                    self.stats.last_error = Some(e);
-                }
-            }
-        }
-    }
-
-    /// Hands over one conversion of ADC inputs 0 (probe A) and 1 (probe B).
-    pub fn adc_sample(&mut self, a: u16, b: u16) {
-        self.scanner.sample(a, b);
-    }
-
-    /// Bytes waiting to be sent on `port`.
-    pub fn tx_len(&self, port: u8) -> usize {
-        self.tx.get(port as usize).map_or(0, |q| q.len())
-    }
-
-    /// Moves up to `out.len()` bytes to send on `port` into `out`; returns how many.
-    pub fn pop_tx(&mut self, port: u8, out: &mut [u8]) -> usize {
-        self.pop_tx_until(port, out, false)
-    }
-
-    /// Moves bytes to send on `port` into `out`, stopping after the first frame delimiter
-    /// (0x00) or when `out` is full; returns how many. Suits DMA of one frame at a time.
-    pub fn pop_tx_frame(&mut self, port: u8, out: &mut [u8]) -> usize {
-        self.pop_tx_until(port, out, true)
-    }
-
-    /// Moves queued bytes of `port` into `out` until it is full, the queue is empty, or (with
-    /// `at_delimiter`) a frame delimiter has been moved.
-    fn pop_tx_until(&mut self, port: u8, out: &mut [u8], at_delimiter: bool) -> usize {
-        let Some(q) = self.tx.get_mut(port as usize) else {
-            return 0;
-        };
-        let mut n = 0;
-        while n < out.len() {
-            let Some(b) = q.pop_front() else { break };
-            out[n] = b;
-            n += 1;
-            if at_delimiter && b == 0 {
-                break;
-            }
-        }
-        n
-    }
-
     /// When the module next needs [`Module::poll`] without new input.
-    pub fn next_deadline_us(&self) -> u64 {
+    fn next_deadline_us(&self) -> u64 {
         let mut t = self.next_hello_us.min(self.scanner.next_deadline_us());
         if let Some(s) = &self.sweep {
             t = t.min(s.deadline_us);
@@ -311,7 +430,7 @@ impl Module {
     }
 
     /// Runs timers and the scan; returns the next hardware action, or `None` when idle.
-    pub fn poll(&mut self, now_us: u64) -> Option<Action> {
+    fn poll(&mut self, now_us: u64) -> Option<Action> {
         if let Some(a) = self.actions.pop_front() {
             return Some(a);
         }
@@ -395,25 +514,28 @@ impl Module {
     }
 
     fn send_hello(&mut self, port: u8) {
-        let h = Packet::Hello(Hello {
+        let mut b = [0u8; 16];
+        let n = Hello {
             id: self.config.id,
             port,
-        });
-        self.send(port, &h);
+        }
+        .encode(&mut b)
+        .unwrap_or(0);
+        self.send_parts(port, &[&b[..n]]);
     }
 
-    /// Queues a frame on `port`; false (and counted) when the port's buffer is full.
-    fn send(&mut self, port: u8, p: &Packet) -> bool {
-        let frame = encode_frame(p);
-        let q = &mut self.tx[port as usize];
-        if q.capacity() - q.len() < frame.len() {
-            self.stats.tx_dropped += 1;
+    /// Queues the frame of the body made of `parts` on `port`; false (and counted) when the
+    /// port's buffer is full.
+    fn send_parts(&mut self, port: u8, parts: &[&[u8]]) -> bool {
+        let Some(q) = self.tx.get_mut(port as usize) else {
             return false;
+        };
+        if q.push_frame(parts) {
+            true
+        } else {
+            self.stats.tx_dropped += 1;
+            false
         }
-        for b in frame {
-            let _ = q.push_back(b);
-        }
-        true
     }
 
     fn link_up(&self, port: u8) -> bool {
@@ -424,9 +546,9 @@ impl Module {
                 .is_some_and(|n| n.is_some())
     }
 
-    fn handle(&mut self, port: u8, p: Packet, now_us: u64) {
+    fn handle(&mut self, port: u8, p: PacketRef<'_>, now_us: u64) {
         match p {
-            Packet::Hello(h) => {
+            PacketRef::Hello(h) => {
                 if (port as usize) < UART_PORTS {
                     let n = Neighbour {
                         id: h.id,
@@ -440,36 +562,45 @@ impl Module {
                     }
                 }
             }
-            Packet::Routed(r) => self.on_routed(port, r, now_us),
-            Packet::SweepRequest(s) => self.on_sweep_request(port, s, now_us),
-            Packet::SweepReply(s) => self.on_sweep_reply(port, s),
+            PacketRef::Routed(r) => self.on_routed(port, &r, now_us),
+            PacketRef::SweepRequest(s) => self.on_sweep_request(port, s, now_us),
+            PacketRef::SweepReply(s) => self.on_sweep_reply(port, &s),
         }
     }
 
-    fn on_routed(&mut self, port: u8, mut r: Routed, now_us: u64) {
-        if r.ret.push(port).is_err() {
+    fn on_routed(&mut self, port: u8, r: &RoutedRef<'_>, now_us: u64) {
+        // The return path must take `port`.
+        if r.ret.len() >= MAX_HOPS {
             self.stats.dropped += 1;
             return;
         }
         if (r.hop as usize) < r.route.len() {
             let out = r.route[r.hop as usize];
             if !self.link_up(out) {
-                let hop = r.hop;
-                self.reply(
-                    r.tag,
-                    &r.ret,
-                    Message::RouteError {
-                        id: self.config.id,
-                        hop,
-                        port: out,
-                        code: RouteErrorCode::NoLink,
-                    },
-                );
+                let message = Message::RouteError {
+                    id: self.config.id,
+                    hop: r.hop,
+                    port: out,
+                    code: RouteErrorCode::NoLink,
+                };
+                self.reply(r.tag, r.ret, port, &message);
                 return;
             }
-            r.hop += 1;
+            // The received body with the hop counter bumped and `port` appended to the return
+            // path: the message goes on as it came.
+            let head = routed_header(r.tag, r.route.len() as u8, r.hop + 1);
+            let len = head.len() + r.route.len() + 1 + r.ret.len() + 1 + r.message_bytes.len();
+            if len > MAX_BODY {
+                // No room for the return path's new byte.
+                self.stats.dropped += 1;
+                return;
+            }
             self.stats.forwarded += 1;
-            let _ = self.send(out, &Packet::Routed(r));
+            let ret_len = [r.ret.len() as u8 + 1];
+            self.send_parts(
+                out,
+                &[&head, r.route, &ret_len, r.ret, &[port], r.message_bytes],
+            );
             return;
         }
         if !r.message.is_request() {
@@ -477,26 +608,32 @@ impl Module {
             return;
         }
         let answer = self.execute(r.message, now_us);
-        self.reply(r.tag, &r.ret, answer);
+        self.reply(r.tag, r.ret, port, &answer);
     }
 
-    /// Sends `message` back along the reversed return path `ret`.
-    fn reply(&mut self, tag: u16, ret: &Hops, message: Message) {
+    /// Sends `message` back along the return path `ret` of a packet that came in on `port`
+    /// (the route is `port` then `ret` reversed).
+    fn reply(&mut self, tag: u16, ret: &[u8], port: u8, message: &Message) {
         let mut route = Hops::new();
+        let _ = route.push(port);
         for p in ret.iter().rev() {
             let _ = route.push(*p);
         }
-        let Some(&out) = route.first() else {
+        let Ok(n) = encode_routed(
+            &mut self.scratch,
+            tag,
+            1,
+            route.iter().copied(),
+            &[],
+            message,
+        ) else {
+            self.stats.dropped += 1;
             return;
         };
-        let p = Packet::Routed(Routed {
-            tag,
-            hop: 1,
-            route,
-            ret: Hops::new(),
-            message,
-        });
-        self.send(out, &p);
+        let Node { tx, scratch, stats, .. } = self;
+        if !tx[port as usize].push_frame(&[&scratch[..n]]) {
+            stats.tx_dropped += 1;
+        }
     }
 
     fn record(&self, query: Query, now_us: u64) -> Record {
@@ -637,32 +774,40 @@ impl Module {
 
     fn on_sweep_request(&mut self, port: u8, s: SweepRequest, now_us: u64) {
         if self.last_sweep == Some(s.sweep) {
-            let decline = Packet::SweepReply(SweepReply {
-                sweep: s.sweep,
-                query: s.query,
-                flags: sweep_flags::DECLINE | sweep_flags::LAST,
-                records: heapless::Vec::new(),
-            });
-            self.send(port, &decline);
+            let decline = sweep_reply_header(
+                s.sweep,
+                s.query,
+                sweep_flags::DECLINE | sweep_flags::LAST,
+                0,
+            );
+            self.send_parts(port, &[&decline]);
             return;
         }
         self.last_sweep = Some(s.sweep);
         let child_budget = s.budget_us.saturating_sub(s.margin_us as u32);
         let wait = s.budget_us.saturating_sub(s.margin_us as u32 / 2);
         let mut pending = 0u8;
-        let fwd = Packet::SweepRequest(SweepRequest {
+        let mut fwd = [0u8; 16];
+        let n = SweepRequest {
             depth: s.depth.saturating_add(1),
             budget_us: child_budget,
             ..s
-        });
+        }
+        .encode(&mut fwd)
+        .unwrap_or(0);
         for q in 0..UART_PORTS as u8 {
             if q != port && self.link_up(q) {
                 pending |= 1 << q;
-                self.send(q, &fwd);
+                self.send_parts(q, &[&fwd[..n]]);
             }
         }
         let mut batch = heapless::Vec::new();
-        let _ = batch.push(self.record(s.query, now_us));
+        let mut rec = [0u8; 64];
+        let len = self
+            .record(s.query, now_us)
+            .encode_into(&mut rec)
+            .unwrap_or(0);
+        let _ = batch.extend_from_slice(&rec[..len]);
         self.sweep = Some(Sweep {
             sweep: s.sweep,
             query: s.query,
@@ -671,6 +816,7 @@ impl Module {
             deadline_us: now_us + wait as u64,
             incomplete: false,
             batch,
+            count: 1,
         });
         if pending == 0 {
             self.finish_sweep();
@@ -679,7 +825,7 @@ impl Module {
         }
     }
 
-    fn on_sweep_reply(&mut self, port: u8, r: SweepReply) {
+    fn on_sweep_reply(&mut self, port: u8, r: &SweepReplyRef<'_>) {
         let Some(sw) = &mut self.sweep else {
             return;
         };
@@ -700,13 +846,14 @@ impl Module {
             sw.pending &= !bit;
         } else {
             let cap = sw.query.records_per_frame();
-            for rec in r.records {
-                let Some(sw) = &mut self.sweep else { return };
-                if sw.batch.len() >= cap {
+            for rec in r.record_bytes() {
+                if self.sweep.as_ref().is_some_and(|sw| sw.count as usize >= cap) {
                     self.flush_batch(false);
                 }
-                if let Some(sw) = &mut self.sweep {
-                    let _ = sw.batch.push(rec);
+                if let Some(sw) = &mut self.sweep
+                    && sw.batch.extend_from_slice(rec).is_ok()
+                {
+                    sw.count += 1;
                 }
             }
             let Some(sw) = &mut self.sweep else { return };
@@ -728,13 +875,16 @@ impl Module {
     /// is busy they accumulate and go up merged in one frame (headers amortised under load).
     fn flush_if_idle(&mut self) {
         let Some(sw) = &self.sweep else { return };
-        if !sw.batch.is_empty() && self.tx[sw.parent as usize].is_empty() {
+        if sw.count != 0 && self.tx[sw.parent as usize].is_empty() {
             self.flush_batch(false);
         }
     }
 
     fn flush_batch(&mut self, last: bool) {
-        let Some(sw) = &mut self.sweep else { return };
+        let Node {
+            sweep, tx, stats, ..
+        } = self;
+        let Some(sw) = sweep else { return };
         let mut flags = 0;
         if last {
             flags |= sweep_flags::LAST;
@@ -742,19 +892,12 @@ impl Module {
                 flags |= sweep_flags::INCOMPLETE;
             }
         }
-        let records = core::mem::take(&mut sw.batch);
-        let (parent, p) = (
-            sw.parent,
-            Packet::SweepReply(SweepReply {
-                sweep: sw.sweep,
-                query: sw.query,
-                flags,
-                records,
-            }),
-        );
-        if !self.send(parent, &p)
-            && let Some(sw) = &mut self.sweep
-        {
+        let header = sweep_reply_header(sw.sweep, sw.query, flags, sw.count);
+        let sent = tx[sw.parent as usize].push_frame(&[&header, &sw.batch]);
+        sw.batch.clear();
+        sw.count = 0;
+        if !sent {
+            stats.tx_dropped += 1;
             // Records lost to a full buffer: the sweep must not end looking complete.
             sw.incomplete = true;
         }

@@ -734,24 +734,17 @@ fn read_port(r: &mut Reader<'_>, field: &'static str, allow_usb: bool) -> Result
     }
 }
 
-fn read_hops(r: &mut Reader<'_>, field: &'static str) -> Result<Hops, DecodeError> {
-    let at = r.pos();
-    let n = r.u8(field)? as usize;
-    if n > MAX_HOPS {
-        return Err(DecodeError::TooLong {
-            field,
-            offset: at,
-            len: n,
-            max: MAX_HOPS,
-        });
-    }
-    let mut h = Hops::new();
+/// Checks `n` port bytes (0..=4) and returns them.
+fn read_hops<'a>(
+    r: &mut Reader<'a>,
+    field: &'static str,
+    n: usize,
+) -> Result<&'a [u8], DecodeError> {
+    let start = r.pos();
     for _ in 0..n {
-        let p = read_port(r, field, true)?;
-        // Cannot overflow: n <= MAX_HOPS.
-        let _ = h.push(p);
+        read_port(r, field, true)?;
     }
-    Ok(h)
+    Ok(r.since(start))
 }
 
 impl Record {
@@ -883,53 +876,167 @@ impl Record {
     }
 }
 
-impl Packet {
-    /// Encodes the packet body (version byte first) into `buf`; returns its length.
+impl Hello {
+    /// Encodes this hello as a complete packet body into `buf`; returns its length.
     pub fn encode(&self, buf: &mut [u8]) -> Result<usize, BufferFull> {
-        let cap = buf.len().min(MAX_BODY);
-        let mut w = Writer::new(&mut buf[..cap]);
+        let mut w = Writer::new(buf);
         w.u8(PROTOCOL_VERSION)?;
-        match self {
-            Self::Routed(p) => {
-                w.u8(ptype::ROUTED)?;
-                w.u16(p.tag)?;
-                w.u8(p.route.len() as u8)?;
-                w.u8(p.hop)?;
-                w.bytes(&p.route)?;
-                w.u8(p.ret.len() as u8)?;
-                w.bytes(&p.ret)?;
-                p.message.encode(&mut w)?;
-            }
-            Self::SweepRequest(s) => {
-                w.u8(ptype::SWEEP_REQUEST)?;
-                w.u16(s.sweep)?;
-                w.u8(s.query as u8)?;
-                w.u8(s.depth)?;
-                w.u32(s.budget_us)?;
-                w.u16(s.margin_us)?;
-            }
-            Self::SweepReply(s) => {
-                w.u8(ptype::SWEEP_REPLY)?;
-                w.u16(s.sweep)?;
-                w.u8(s.query as u8)?;
-                w.u8(s.flags)?;
-                w.u8(s.records.len() as u8)?;
-                for rec in &s.records {
-                    rec.encode(&mut w)?;
-                }
-            }
-            Self::Hello(h) => {
-                w.u8(ptype::HELLO)?;
-                w.u64(h.id)?;
-                w.u8(h.port)?;
-            }
-        }
+        w.u8(ptype::HELLO)?;
+        w.u64(self.id)?;
+        w.u8(self.port)?;
         Ok(w.len())
     }
+}
 
-    /// Decodes a packet body (the bytes between COBS and CRC). Accepts only the canonical
-    /// encoding: re-encoding a decoded packet gives the same bytes.
-    pub fn decode(body: &[u8]) -> Result<Self, DecodeError> {
+impl SweepRequest {
+    /// Encodes this request as a complete packet body into `buf`; returns its length.
+    pub fn encode(&self, buf: &mut [u8]) -> Result<usize, BufferFull> {
+        let mut w = Writer::new(buf);
+        w.u8(PROTOCOL_VERSION)?;
+        w.u8(ptype::SWEEP_REQUEST)?;
+        w.u16(self.sweep)?;
+        w.u8(self.query as u8)?;
+        w.u8(self.depth)?;
+        w.u32(self.budget_us)?;
+        w.u16(self.margin_us)?;
+        Ok(w.len())
+    }
+}
+
+impl Record {
+    /// Encodes this record (ID and body, the layout inside a sweep reply) into `buf`; returns
+    /// its length, [`Query::record_len`] of its kind.
+    pub fn encode_into(&self, buf: &mut [u8]) -> Result<usize, BufferFull> {
+        let mut w = Writer::new(buf);
+        self.encode(&mut w)?;
+        Ok(w.len())
+    }
+}
+
+/// The [`SWEEP_REPLY_HEADER`] bytes that start a sweep reply body of `count` records.
+pub fn sweep_reply_header(
+    sweep: u16,
+    query: Query,
+    flags: u8,
+    count: u8,
+) -> [u8; SWEEP_REPLY_HEADER] {
+    let [s0, s1] = sweep.to_le_bytes();
+    [
+        PROTOCOL_VERSION,
+        ptype::SWEEP_REPLY,
+        s0,
+        s1,
+        query as u8,
+        flags,
+        count,
+    ]
+}
+
+/// The first six bytes of a routed packet body: version, type, tag, route length, hop counter.
+pub fn routed_header(tag: u16, route_len: u8, hop: u8) -> [u8; 6] {
+    let [t0, t1] = tag.to_le_bytes();
+    [PROTOCOL_VERSION, ptype::ROUTED, t0, t1, route_len, hop]
+}
+
+/// Encodes a routed packet body into `buf` without building a [`Routed`] value: `route` is
+/// given as an iterator (a reply's route is a return path reversed), `ret` as bytes. Returns
+/// the body length, or an error if it does not fit `buf` or [`MAX_BODY`] or a list is
+/// longer than [`MAX_HOPS`].
+pub fn encode_routed(
+    buf: &mut [u8],
+    tag: u16,
+    hop: u8,
+    route: impl ExactSizeIterator<Item = u8>,
+    ret: &[u8],
+    message: &Message,
+) -> Result<usize, BufferFull> {
+    let cap = buf.len().min(MAX_BODY);
+    if route.len() > MAX_HOPS || ret.len() > MAX_HOPS {
+        return Err(BufferFull { capacity: cap });
+    }
+    let mut w = Writer::new(&mut buf[..cap]);
+    w.u8(PROTOCOL_VERSION)?;
+    w.u8(ptype::ROUTED)?;
+    w.u16(tag)?;
+    w.u8(route.len() as u8)?;
+    w.u8(hop)?;
+    for p in route {
+        w.u8(p)?;
+    }
+    w.u8(ret.len() as u8)?;
+    w.bytes(ret)?;
+    message.encode(&mut w)?;
+    Ok(w.len())
+}
+
+/// A validated packet body whose variable-length parts stay in the received bytes: what a
+/// module works from, so that forwarding or merging never builds a [`Packet`] (4 KiB for the
+/// sweep reply variant) and forwarding can copy the message bytes as they came.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PacketRef<'a> {
+    /// A source-routed packet.
+    Routed(RoutedRef<'a>),
+    /// A sweep request.
+    SweepRequest(SweepRequest),
+    /// A batch of sweep records.
+    SweepReply(SweepReplyRef<'a>),
+    /// Neighbour discovery.
+    Hello(Hello),
+}
+
+/// A routed packet in its received bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct RoutedRef<'a> {
+    /// Request tag.
+    pub tag: u16,
+    /// Hop counter (index in `route` of the next out-port).
+    pub hop: u8,
+    /// Out-ports along the path.
+    pub route: &'a [u8],
+    /// Return path so far.
+    pub ret: &'a [u8],
+    /// The decoded message.
+    pub message: Message,
+    /// The message's encoded bytes (type byte first): the rest of the body.
+    pub message_bytes: &'a [u8],
+}
+
+/// A sweep reply in its received bytes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SweepReplyRef<'a> {
+    /// Sweep number.
+    pub sweep: u16,
+    /// What the records are.
+    pub query: Query,
+    /// [`sweep_flags`] bits.
+    pub flags: u8,
+    /// The records' encoded bytes, [`Query::record_len`] each, all valid.
+    pub records: &'a [u8],
+}
+
+impl<'a> SweepReplyRef<'a> {
+    /// Number of records.
+    pub fn count(&self) -> usize {
+        self.records.len() / self.query.record_len()
+    }
+
+    /// Each record's encoded bytes.
+    pub fn record_bytes(&self) -> core::slice::ChunksExact<'a, u8> {
+        self.records.chunks_exact(self.query.record_len())
+    }
+
+    /// The records, decoded.
+    pub fn records(&self) -> impl Iterator<Item = Record> + 'a {
+        let query = self.query;
+        self.record_bytes()
+            .filter_map(move |b| Record::decode(&mut Reader::new(b), query).ok())
+    }
+}
+
+impl<'a> PacketRef<'a> {
+    /// Decodes and checks a packet body (the bytes between COBS and CRC) as
+    /// [`Packet::decode`] does (the same errors), keeping its lists and records in `body`.
+    pub fn parse(body: &'a [u8]) -> Result<Self, DecodeError> {
         if body.len() > MAX_BODY {
             return Err(DecodeError::TooLong {
                 field: "packet body",
@@ -964,18 +1071,27 @@ impl Packet {
                 if hop as usize > n {
                     return Err(r.invalid("hop counter", 1, hop));
                 }
-                let mut route = Hops::new();
-                for _ in 0..n {
-                    let _ = route.push(read_port(&mut r, "route", true)?);
+                let route = read_hops(&mut r, "route", n)?;
+                let at = r.pos();
+                let m = r.u8("return path")? as usize;
+                if m > MAX_HOPS {
+                    return Err(DecodeError::TooLong {
+                        field: "return path",
+                        offset: at,
+                        len: m,
+                        max: MAX_HOPS,
+                    });
                 }
-                let ret = read_hops(&mut r, "return path")?;
+                let ret = read_hops(&mut r, "return path", m)?;
+                let start = r.pos();
                 let message = Message::decode(&mut r)?;
-                Self::Routed(Routed {
+                Self::Routed(RoutedRef {
                     tag,
                     hop,
                     route,
                     ret,
                     message,
+                    message_bytes: &body[start..r.pos()],
                 })
             }
             ptype::SWEEP_REQUEST => {
@@ -1018,15 +1134,15 @@ impl Packet {
                         max: MAX_RECORDS,
                     });
                 }
-                let mut records = heapless::Vec::new();
+                let start = r.pos();
                 for _ in 0..n {
-                    let _ = records.push(Record::decode(&mut r, query)?);
+                    Record::decode(&mut r, query)?;
                 }
-                Self::SweepReply(SweepReply {
+                Self::SweepReply(SweepReplyRef {
                     sweep,
                     query,
                     flags,
-                    records,
+                    records: &body[start..r.pos()],
                 })
             }
             ptype::HELLO => {
@@ -1038,6 +1154,67 @@ impl Packet {
         };
         r.finish()?;
         Ok(p)
+    }
+
+    /// The owned packet.
+    pub fn to_packet(&self) -> Packet {
+        match *self {
+            Self::Routed(r) => Packet::Routed(Routed {
+                tag: r.tag,
+                hop: r.hop,
+                // Cannot fail: parse checked both lengths against MAX_HOPS.
+                route: Hops::from_slice(r.route).unwrap_or_default(),
+                ret: Hops::from_slice(r.ret).unwrap_or_default(),
+                message: r.message,
+            }),
+            Self::SweepRequest(s) => Packet::SweepRequest(s),
+            Self::SweepReply(s) => Packet::SweepReply(SweepReply {
+                sweep: s.sweep,
+                query: s.query,
+                flags: s.flags,
+                records: s.records().collect(),
+            }),
+            Self::Hello(h) => Packet::Hello(h),
+        }
+    }
+}
+
+impl Packet {
+    /// Encodes the packet body (version byte first) into `buf`; returns its length.
+    pub fn encode(&self, buf: &mut [u8]) -> Result<usize, BufferFull> {
+        let cap = buf.len().min(MAX_BODY);
+        let buf = &mut buf[..cap];
+        match self {
+            Self::Routed(p) => encode_routed(
+                buf,
+                p.tag,
+                p.hop,
+                p.route.iter().copied(),
+                &p.ret,
+                &p.message,
+            ),
+            Self::SweepRequest(s) => s.encode(buf),
+            Self::SweepReply(s) => {
+                let mut w = Writer::new(buf);
+                w.bytes(&sweep_reply_header(
+                    s.sweep,
+                    s.query,
+                    s.flags,
+                    s.records.len() as u8,
+                ))?;
+                for rec in &s.records {
+                    rec.encode(&mut w)?;
+                }
+                Ok(w.len())
+            }
+            Self::Hello(h) => h.encode(buf),
+        }
+    }
+
+    /// Decodes a packet body (the bytes between COBS and CRC). Accepts only the canonical
+    /// encoding: re-encoding a decoded packet gives the same bytes.
+    pub fn decode(body: &[u8]) -> Result<Self, DecodeError> {
+        PacketRef::parse(body).map(|p| p.to_packet())
     }
 
     /// Encoded body length.

@@ -107,6 +107,11 @@ impl<'a> Reader<'a> {
         self.pos
     }
 
+    /// The bytes read since offset `start`.
+    pub(crate) fn since(&self, start: usize) -> &'a [u8] {
+        &self.buf[start.min(self.pos)..self.pos]
+    }
+
     pub(crate) fn remaining(&self) -> usize {
         self.buf.len() - self.pos
     }

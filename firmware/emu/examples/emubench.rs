@@ -9,6 +9,10 @@
 //! cargo run --release -p meshtwin-fwemu --example emubench [-- [--profile] 2 4 8]
 //! ```
 //!
+//! Per-hop delays come from a byte trace of the links (the harness's `trace`) during the far
+//! read and one extra sweep: at each module between relay and target, from the end of the
+//! frame it received (the delimiter's stop bit) to the start of the first byte it sent on.
+//!
 //! `--profile` samples the program counter of module 1 during the sweeps of each chain and
 //! prints the functions where it spends its time (symbolised with `llvm-symbolizer` from the
 //! ELF's symbols, if that tool is on the path).
@@ -19,7 +23,9 @@ use anyhow::{Context, bail};
 use meshtwin_firmware::host::RequesterConfig;
 use meshtwin_firmware::packet::ModuleKind;
 use meshtwin_firmware::packet::{Message, Query, sweep_flags};
-use meshtwin_fwemu::{EmuHost, Harness, ModuleSpec, locate, probe_counts};
+use meshtwin_firmware::Packet;
+use meshtwin_firmware::decode_frame;
+use meshtwin_fwemu::{EmuHost, Harness, ModuleSpec, WireFrame, locate, probe_counts, split_frames};
 use meshtwin_meshsim::topology::{ModuleSpec as SimModule, PortLink, module_id};
 use meshtwin_meshsim::{MeshSim, SimConfig, SimHost, Topology};
 
@@ -138,9 +144,18 @@ fn main() -> anyhow::Result<()> {
             );
         }
         let far = vec![1u8; n - 1];
+        host.harness.trace(true)?;
         let (_, rtt) = host
             .request(&far, Message::ReadLengths, 500_000)?
             .context("farthest module did not answer")?;
+        let (bytes, byte_ns) = host.harness.trace(true)?;
+        let routed = hop_delays(&split_frames(&bytes, byte_ns), n, Kind::Routed);
+        let s = host.sweep(Query::Lengths, 50_000, 2_000, 200_000)?;
+        if s.records.len() != n {
+            bail!("traced sweep incomplete: {} records", s.records.len());
+        }
+        let (bytes, byte_ns) = host.harness.trace(false)?;
+        let sweep = hop_delays(&split_frames(&bytes, byte_ns), n, Kind::Sweep);
 
         let sweeps = 20;
         let sampled = profile && n > 1;
@@ -181,6 +196,18 @@ fn main() -> anyhow::Result<()> {
             stats.instructions as f64 / (stats.wall_ms.max(1) as f64 / 1e3) / 1e6,
             wall_s / emu_s,
         );
+        println!(
+            "    per hop (us, mean over modules 1..{}): routed request forwarded {}, reply forwarded {}, \
+             target turnaround {}; sweep request forwarded {}, subtree reply sent on {} after the \
+             child's last reply ({} at the leaf after its request)",
+            n - 1,
+            fmt_us(routed.down),
+            fmt_us(routed.up),
+            fmt_us(routed.turn),
+            fmt_us(sweep.down),
+            fmt_us(sweep.up),
+            fmt_us(sweep.turn),
+        );
         let (se, sr, ss) = simulated(n)?;
         println!(
             "{:>3} {:>9} {:>11.2} {:>12} {:>10.3} {:>12.0} {:>13.0}   (meshsim, same chain)",
@@ -203,6 +230,75 @@ fn main() -> anyhow::Result<()> {
         }
     }
     Ok(())
+}
+
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Routed,
+    Sweep,
+}
+
+/// Mean delays in microseconds: forwarding toward the target (`down`), forwarding toward the
+/// relay (`up`) and the far end's turnaround (`turn`), None where the chain has no such hop.
+struct Delays {
+    down: Option<f64>,
+    up: Option<f64>,
+    turn: Option<f64>,
+}
+
+fn fmt_us(v: Option<f64>) -> String {
+    v.map_or_else(|| "-".to_string(), |v| format!("{v:.1}"))
+}
+
+fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// Per-hop delays of one routed exchange (request down the chain, reply back) or one sweep
+/// (request flooded down, the subtree's last reply going up) in a chain of `n` modules.
+fn hop_delays(frames: &[WireFrame], n: usize, kind: Kind) -> Delays {
+    // (down?, frame) of the kind asked for; down = request (away from the relay).
+    let wanted: Vec<(bool, &WireFrame)> = frames
+        .iter()
+        .filter_map(|f| {
+            let p = decode_frame(&f.bytes).ok()?;
+            let down = match (&p, kind) {
+                (Packet::Routed(r), Kind::Routed) => r.message.is_request(),
+                (Packet::SweepRequest(_), Kind::Sweep) => true,
+                (Packet::SweepReply(r), Kind::Sweep) if r.flags & sweep_flags::LAST != 0 => false,
+                _ => return None,
+            };
+            Some((down, f))
+        })
+        .collect();
+    let find = |down: bool, from: usize, to: usize| {
+        wanted
+            .iter()
+            .find(|(d, f)| *d == down && f.from == from && f.to == to)
+            .map(|(_, f)| *f)
+    };
+    let gap = |a: Option<&WireFrame>, b: Option<&WireFrame>| match (a, b) {
+        (Some(a), Some(b)) if b.first_start_ns >= a.end_ns => {
+            Some((b.first_start_ns - a.end_ns) as f64 / 1e3)
+        }
+        _ => None,
+    };
+    let mut down = Vec::new();
+    let mut up = Vec::new();
+    for m in 1..n.saturating_sub(1) {
+        down.extend(gap(find(true, m - 1, m), find(true, m, m + 1)));
+        up.extend(gap(find(false, m + 1, m), find(false, m, m - 1)));
+    }
+    let turn = if n >= 2 {
+        gap(find(true, n - 2, n - 1), find(false, n - 1, n - 2))
+    } else {
+        None
+    };
+    Delays {
+        down: mean(&down),
+        up: mean(&up),
+        turn,
+    }
 }
 
 /// Prints the share of samples per function (top 8), or per address without llvm-symbolizer.

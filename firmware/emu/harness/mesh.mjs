@@ -87,6 +87,9 @@ class Wire {
     this.bytes = 0;
     this.overruns = 0;
     this.late = 0;
+    // Byte trace (`trace`): [start ns, from module, from UART, to module, byte] per byte put
+    // on the line, or null when off.
+    this.trace = null;
     this.sendAlarm = from.rp2040.clock.createAlarm(() => this.startNext());
     this.recvAlarm = to.rp2040.clock.createAlarm(() => this.arrive());
     this.fromUart = fromUart;
@@ -113,6 +116,7 @@ class Wire {
     const b = this.txFifo.shift();
     const now = this.from.rp2040.clock.nanos;
     const t = now + this.byteNs();
+    if (this.trace) this.trace.push([now, this.from.index, this.fromUart, this.to.index, b]);
     this.inFlight.push({ t, b });
     this.sendAlarm.schedule(t - now);
   }
@@ -453,6 +457,15 @@ export function handle(cmd) {
       c.profile = new Map();
       c.profileEvery = every;
       return { ok: true, samples };
+    }
+    case 'trace': {
+      // Starts (on = true) or stops (on = false) recording every byte put on a UART line;
+      // returns and clears the bytes recorded so far as [start ns, from module, from UART,
+      // to module, byte], in start order. A byte ends (arrives) one byte time after its start.
+      const events = mesh.wireList.flatMap((w) => w.trace || []);
+      events.sort((a, b) => a[0] - b[0]);
+      for (const w of mesh.wireList) w.trace = cmd.on ? [] : null;
+      return { ok: true, byte_ns: mesh.wireList.length ? mesh.wireList[0].byteNs() : 0, events };
     }
     case 'restart':
       mesh.restart(cmd.module);

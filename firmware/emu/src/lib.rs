@@ -194,6 +194,64 @@ pub struct MeshStats {
     pub late: u64,
 }
 
+/// One byte put on a UART line, as the harness's byte trace records it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct WireByte {
+    /// Emulated time the byte's start bit went on the line, nanoseconds.
+    pub start_ns: u64,
+    /// Sending module.
+    pub from: usize,
+    /// Sending module's UART (= port, 0 or 1).
+    pub from_port: u8,
+    /// Receiving module.
+    pub to: usize,
+    /// The byte.
+    pub byte: u8,
+}
+
+/// One frame seen on a UART line: its bytes (delimiter included) and when they were sent.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct WireFrame {
+    /// Sending module.
+    pub from: usize,
+    /// Sending module's port.
+    pub from_port: u8,
+    /// Receiving module.
+    pub to: usize,
+    /// Start of the first byte, nanoseconds.
+    pub first_start_ns: u64,
+    /// End of the delimiter's stop bit (its arrival at the far UART), nanoseconds.
+    pub end_ns: u64,
+    /// The frame's bytes, the 0x00 delimiter last.
+    pub bytes: Vec<u8>,
+}
+
+/// Cuts a byte trace into frames per directed line (at each 0x00 delimiter); bytes of a frame
+/// still open at the end of the trace are left out. `byte_ns` is one byte time on the line.
+pub fn split_frames(trace: &[WireByte], byte_ns: u64) -> Vec<WireFrame> {
+    let mut open: std::collections::BTreeMap<(usize, u8), WireFrame> = Default::default();
+    let mut out = Vec::new();
+    for b in trace {
+        let f = open.entry((b.from, b.from_port)).or_insert_with(|| WireFrame {
+            from: b.from,
+            from_port: b.from_port,
+            to: b.to,
+            first_start_ns: b.start_ns,
+            end_ns: 0,
+            bytes: Vec::new(),
+        });
+        f.bytes.push(b.byte);
+        if b.byte == 0
+            && let Some(mut f) = open.remove(&(b.from, b.from_port))
+        {
+            f.end_ns = b.start_ns + byte_ns;
+            out.push(f);
+        }
+    }
+    out.sort_by_key(|f| f.first_start_ns);
+    out
+}
+
 /// ADC counts of a band whose probe head sits at ladder position `x_um` (None = lifted off):
 /// [probe A pull-down, A pull-up, B pull-down, B pull-up], the ideal ladder model.
 pub fn probe_counts(x_um: Option<i32>) -> [u16; 4] {
@@ -340,6 +398,26 @@ impl Harness {
         let v = self.call(json!({"op": "profile", "module": module, "every": every}))?;
         serde_json::from_value(v["samples"].clone())
             .map_err(|e| EmuError::Protocol(format!("profile samples: {e}")))
+    }
+
+    /// Starts (`on`) or stops recording every byte put on a UART line; returns the bytes
+    /// recorded since the last call, in start order, and the line's byte time in nanoseconds.
+    pub fn trace(&mut self, on: bool) -> Result<(Vec<WireByte>, u64), EmuError> {
+        let v = self.call(json!({"op": "trace", "on": on}))?;
+        let raw: Vec<(f64, usize, u8, usize, u8)> = serde_json::from_value(v["events"].clone())
+            .map_err(|e| EmuError::Protocol(format!("trace events: {e}")))?;
+        let byte_ns = v["byte_ns"].as_f64().unwrap_or(0.0) as u64;
+        let events = raw
+            .into_iter()
+            .map(|(t, from, from_port, to, byte)| WireByte {
+                start_ns: t as u64,
+                from,
+                from_port,
+                to,
+                byte,
+            })
+            .collect();
+        Ok((events, byte_ns))
     }
 
     /// Restarts module `module` (a power cycle: RAM lost, flash kept).
