@@ -67,46 +67,57 @@ pub fn encode_parts(
         return None;
     }
     let mut crc = CRC_INIT;
-    // Offset of the open block's code byte, next free offset, and the open block's code.
+    // Offset of the open block's code byte, next free offset, the open block's code, and
+    // whether a block is open: after a full (0xFF) block the next one opens only if more
+    // bytes follow, as the cobs crate encodes (the wire format's reference).
     let mut code_at = 0usize;
     let mut w = 1usize;
     let mut code = 1u8;
-    let mut put = |b: u8, code_at: &mut usize, w: &mut usize, code: &mut u8| -> bool {
+    let mut open = true;
+    let mut put = |b: u8, code_at: &mut usize, w: &mut usize, code: &mut u8, open: &mut bool| {
+        if !*open {
+            *code_at = *w;
+            *w += 1;
+            *code = 1;
+            *open = true;
+            if *w >= cap {
+                return false;
+            }
+        }
         if b == 0 {
             store(*code_at, *code);
             *code_at = *w;
             *w += 1;
             *code = 1;
         } else {
-            if *w >= cap {
-                return false;
-            }
             store(*w, b);
             *w += 1;
             *code += 1;
             if *code == 0xFF {
                 store(*code_at, *code);
-                *code_at = *w;
-                *w += 1;
-                *code = 1;
+                *open = false;
             }
         }
+        // Room is left for at least the delimiter.
         *w < cap
     };
     for part in parts {
         for &b in *part {
             crc = crc16_update(crc, b);
-            if !put(b, &mut code_at, &mut w, &mut code) {
+            if !put(b, &mut code_at, &mut w, &mut code, &mut open) {
                 return None;
             }
         }
     }
     let [lo, hi] = (!crc).to_le_bytes();
-    if !put(lo, &mut code_at, &mut w, &mut code) || !put(hi, &mut code_at, &mut w, &mut code) {
-        return None;
+    for b in [lo, hi] {
+        if !put(b, &mut code_at, &mut w, &mut code, &mut open) {
+            return None;
+        }
     }
-    store(code_at, code);
-    // The delimiter (`put` left room for it).
+    if open {
+        store(code_at, code);
+    }
     store(w, 0);
     Some(w + 1)
 }
@@ -192,6 +203,8 @@ pub struct FrameDecoder {
     left: u8,
     /// Code byte of the last block opened (0 before the first).
     code: u8,
+    /// Code byte of the block before it (0 if none).
+    prev_code: u8,
     /// Running CRC over the decoded bytes except the last two (which may be the CRC).
     crc: u16,
     /// The decoded frame outgrew the body and CRC (a COBS error at the delimiter).
@@ -215,6 +228,7 @@ impl FrameDecoder {
             raw: 0,
             left: 0,
             code: 0,
+            prev_code: 0,
             crc: CRC_INIT,
             too_long: false,
             overflow: false,
@@ -227,6 +241,7 @@ impl FrameDecoder {
         self.raw = 0;
         self.left = 0;
         self.code = 0;
+        self.prev_code = 0;
         self.crc = CRC_INIT;
         self.too_long = false;
         self.overflow = false;
@@ -266,6 +281,7 @@ impl FrameDecoder {
                 if self.code != 0 && self.code != 0xFF {
                     self.emit(0);
                 }
+                self.prev_code = self.code;
                 self.code = byte;
                 self.left = byte - 1;
             } else {
@@ -292,8 +308,8 @@ impl FrameDecoder {
         if self.left != 0 || self.too_long {
             return Err(DecodeError::Cobs);
         }
-        // The encoder closes a full block with an empty one: a frame ending on it is not its.
-        if self.code == 0xFF {
+        // The encoder ends a frame on a full block without an empty block after it.
+        if self.code == 1 && self.prev_code == 0xFF {
             return Err(DecodeError::NonCanonicalCobs);
         }
         if self.len < 2 + CRC_LEN {

@@ -2,7 +2,9 @@
 
 mod common;
 
-use meshtwin_firmware::frame::{FrameDecoder, decode_frame, encode_frame};
+use meshtwin_firmware::frame::{
+    CRC_INIT, FrameDecoder, crc16_update, decode_frame, encode_frame, encode_parts, frame_body, unframe,
+};
 use meshtwin_firmware::packet::*;
 use proptest::prelude::*;
 use proptest::test_runner::{Config, RngSeed};
@@ -141,4 +143,135 @@ fn decode_errors_name_the_field_and_offset() {
             count: 1
         })
     );
+}
+
+/// Bytes for COBS stress: mostly non-zero, so that full (0xFF) blocks occur.
+fn body_bytes(max: usize) -> impl Strategy<Value = Vec<u8>> {
+    proptest::collection::vec(prop_oneof![9 => 1u8..=255, 1 => Just(0u8)], 0..=max)
+}
+
+/// Feeds `raw` and a delimiter through a fresh decoder's in-place path.
+fn stream_body(raw: &[u8]) -> Option<Result<Vec<u8>, meshtwin_firmware::DecodeError>> {
+    let mut d = FrameDecoder::new();
+    let mut out = None;
+    for &b in raw.iter().chain(&[0]) {
+        if let Some(r) = d.push_body(b) {
+            out = Some(r.map(|n| d.body()[..n].to_vec()));
+        }
+    }
+    out
+}
+
+/// The two-pass reference (`unframe`: COBS decode, re-encode to check canonicity, CRC).
+fn reference_body(raw: &[u8]) -> Option<Result<Vec<u8>, meshtwin_firmware::DecodeError>> {
+    if raw.is_empty() {
+        return None;
+    }
+    let mut buf = [0u8; MAX_BODY + meshtwin_firmware::frame::CRC_LEN];
+    Some(unframe(raw, &mut buf).map(|n| buf[..n].to_vec()))
+}
+
+/// COBS of `body ++ crc` by the cobs crate (the reference encoder), without the delimiter.
+fn cobs_reference(body: &[u8]) -> Vec<u8> {
+    let mut raw = body.to_vec();
+    raw.extend_from_slice(&meshtwin_firmware::frame::crc16(body).to_le_bytes());
+    let mut out = vec![0u8; raw.len() + raw.len() / 254 + 2];
+    let n = cobs::try_encode(&raw, &mut out).unwrap();
+    out.truncate(n);
+    out
+}
+
+proptest! {
+    #![proptest_config(config())]
+
+    #[test]
+    fn one_pass_encoder_matches_the_cobs_crate(body in body_bytes(MAX_BODY), cut in any::<prop::sample::Index>()) {
+        let mut expected = cobs_reference(&body);
+        expected.push(0);
+        prop_assert_eq!(frame_body(&body).to_vec(), expected.clone());
+        // The same frame from two parts, and nothing when it does not fit.
+        let k = cut.index(body.len() + 1);
+        let mut out = vec![0u8; expected.len()];
+        let n = encode_parts(&[&body[..k], &body[k..]], out.len(), |i, b| out[i] = b);
+        prop_assert_eq!(n, Some(expected.len()));
+        prop_assert_eq!(&out, &expected);
+        let mut small = vec![0u8; expected.len() - 1];
+        let cap = small.len();
+        prop_assert_eq!(encode_parts(&[&body], cap, |i, b| small[i] = b), None);
+    }
+
+    #[test]
+    fn streaming_decoder_agrees_with_the_two_pass_reference(raw in proptest::collection::vec(1u8..=255, 0..560)) {
+        prop_assert_eq!(stream_body(&raw), reference_body(&raw));
+    }
+
+    #[test]
+    fn streaming_decoder_agrees_on_damaged_valid_frames(
+        body in body_bytes(MAX_BODY),
+        edits in proptest::collection::vec((any::<prop::sample::Index>(), 1u8..=255, 0u8..3), 0..3),
+    ) {
+        let mut raw = cobs_reference(&body);
+        prop_assert_eq!(stream_body(&raw), reference_body(&raw));
+        prop_assert_eq!(stream_body(&raw), Some(Ok(body.clone())));
+        for (at, v, how) in edits {
+            let i = at.index(raw.len());
+            match how {
+                0 => raw[i] = v,
+                1 => { raw.remove(i); }
+                _ => raw.insert(i, v),
+            }
+        }
+        // An empty block after a frame's last block (non-canonical after a full one).
+        let mut longer = raw.clone();
+        longer.push(1);
+        prop_assert_eq!(stream_body(&longer), reference_body(&longer));
+        prop_assert_eq!(stream_body(&raw), reference_body(&raw));
+    }
+}
+
+#[test]
+fn running_crc_is_the_frame_crc() {
+    let check = b"123456789";
+    let state = check.iter().fold(CRC_INIT, |c, &b| crc16_update(c, b));
+    assert_eq!(!state, 0x906E);
+    assert_eq!(!state, meshtwin_firmware::frame::crc16(check));
+}
+
+#[test]
+fn full_block_frames_match_the_reference_and_a_trailing_empty_block_is_refused() {
+    // 254 non-zero body bytes: the encoder's first block is full (0xFF).
+    for len in [252usize, 253, 254, 255, 256, 508, 509, 510, 512] {
+        let body: Vec<u8> = (0..len).map(|i| (i % 255) as u8 + 1).collect();
+        let raw = cobs_reference(&body);
+        assert_eq!(stream_body(&raw), Some(Ok(body.clone())), "len {len}");
+        assert_eq!(stream_body(&raw), reference_body(&raw), "len {len}");
+    }
+    // Every length with non-zero bytes: full blocks ending anywhere, the frame's end included.
+    for len in 0..=MAX_BODY {
+        for fill in [7u8, 0xFF] {
+            let body = vec![fill; len];
+            let mut expected = cobs_reference(&body);
+            expected.push(0);
+            assert_eq!(frame_body(&body).to_vec(), expected, "len {len}");
+            assert_eq!(
+                stream_body(&expected[..expected.len() - 1]),
+                reference_body(&expected[..expected.len() - 1]),
+                "len {len}"
+            );
+        }
+    }
+    // 252 body bytes and two non-zero CRC bytes make exactly one full block: the encoder
+    // ends there, and an empty block after it is refused as non-canonical.
+    let body: Vec<u8> = vec![7u8; 252];
+    let crc = meshtwin_firmware::frame::crc16(&body).to_le_bytes();
+    assert!(crc.iter().all(|&b| b != 0), "pick another body");
+    let mut raw = cobs_reference(&body);
+    assert_eq!((raw[0], raw.len()), (0xFF, 255));
+    assert_eq!(frame_body(&body).len(), 256);
+    raw.push(1);
+    assert_eq!(
+        stream_body(&raw),
+        Some(Err(meshtwin_firmware::DecodeError::NonCanonicalCobs))
+    );
+    assert_eq!(stream_body(&raw), reference_body(&raw));
 }
