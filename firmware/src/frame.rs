@@ -13,7 +13,7 @@ pub const FRAME_CRC: crc::Crc<u16> = crc::Crc::<u16>::new(&crc::CRC_16_IBM_SDLC)
 pub const CRC_LEN: usize = 2;
 
 /// Largest wire frame: COBS adds one byte per 254 plus one, then the delimiter.
-pub const MAX_WIRE: usize = MAX_BODY + CRC_LEN + (MAX_BODY + CRC_LEN) / 254 + 2;
+pub const MAX_WIRE: usize = max_frame_len(MAX_BODY);
 
 /// A wire frame: COBS bytes followed by the 0x00 delimiter.
 pub type WireFrame = heapless::Vec<u8, MAX_WIRE>;
@@ -50,76 +50,72 @@ pub fn crc16_update(state: u16, byte: u8) -> u16 {
     (state >> 8) ^ CRC_TABLE[((state ^ byte as u16) & 0xFF) as usize]
 }
 
+/// Longest frame (COBS bytes and delimiter) for a body of `body_len` bytes.
+pub const fn max_frame_len(body_len: usize) -> usize {
+    let n = body_len + CRC_LEN;
+    n + n / 254 + 2
+}
+
 /// COBS-encodes the concatenation of `parts` followed by its CRC-16 (little-endian) and the
-/// 0x00 delimiter, handing each output byte to `store(offset, byte)` (offsets below `cap`,
-/// each code byte stored once its block is complete). Returns the frame length, or `None`
-/// (some bytes stored, the caller discards them) when the frame would not fit in `cap` bytes.
+/// 0x00 delimiter into `out` in one pass; returns the frame length, or `None` (`out` partly
+/// written) when `out` is shorter than [`max_frame_len`] of the body length, or the body is
+/// longer than [`MAX_BODY`].
 ///
-/// One pass, no intermediate buffer: this is how a module queues a frame straight into a
-/// port's output ring.
-#[inline]
-pub fn encode_parts(
-    parts: &[&[u8]],
-    cap: usize,
-    mut store: impl FnMut(usize, u8),
-) -> Option<usize> {
-    if cap < 2 {
+/// After a full (0xFF) block the next block opens only if more bytes follow, as the cobs
+/// crate encodes (the wire format's reference). This is how a module queues a frame straight
+/// into a port's output ring, without an intermediate body or frame buffer.
+pub fn encode_into(parts: &[&[u8]], out: &mut [u8]) -> Option<usize> {
+    let body_len: usize = parts.iter().map(|p| p.len()).sum();
+    if body_len > MAX_BODY || out.len() < max_frame_len(body_len) {
         return None;
     }
     let mut crc = CRC_INIT;
     // Offset of the open block's code byte, next free offset, the open block's code, and
-    // whether a block is open: after a full (0xFF) block the next one opens only if more
-    // bytes follow, as the cobs crate encodes (the wire format's reference).
+    // whether a block is open. Every index stays below max_frame_len(body_len) <= out.len().
     let mut code_at = 0usize;
     let mut w = 1usize;
     let mut code = 1u8;
     let mut open = true;
-    let mut put = |b: u8, code_at: &mut usize, w: &mut usize, code: &mut u8, open: &mut bool| {
-        if !*open {
-            *code_at = *w;
-            *w += 1;
-            *code = 1;
-            *open = true;
-            if *w >= cap {
-                return false;
+    let [lo, hi] = {
+        for part in parts {
+            for &b in *part {
+                crc = crc16_update(crc, b);
+                cobs_put(out, b, &mut code_at, &mut w, &mut code, &mut open);
             }
         }
-        if b == 0 {
-            store(*code_at, *code);
-            *code_at = *w;
-            *w += 1;
-            *code = 1;
-        } else {
-            store(*w, b);
-            *w += 1;
-            *code += 1;
-            if *code == 0xFF {
-                store(*code_at, *code);
-                *open = false;
-            }
-        }
-        // Room is left for at least the delimiter.
-        *w < cap
+        (!crc).to_le_bytes()
     };
-    for part in parts {
-        for &b in *part {
-            crc = crc16_update(crc, b);
-            if !put(b, &mut code_at, &mut w, &mut code, &mut open) {
-                return None;
-            }
-        }
-    }
-    let [lo, hi] = (!crc).to_le_bytes();
-    for b in [lo, hi] {
-        if !put(b, &mut code_at, &mut w, &mut code, &mut open) {
-            return None;
-        }
-    }
+    cobs_put(out, lo, &mut code_at, &mut w, &mut code, &mut open);
+    cobs_put(out, hi, &mut code_at, &mut w, &mut code, &mut open);
     if open {
-        store(code_at, code);
+        out[code_at] = code;
     }
-    store(w, 0);
+    out[w] = 0;
     Some(w + 1)
+}
+
+#[inline(always)]
+fn cobs_put(out: &mut [u8], b: u8, code_at: &mut usize, w: &mut usize, code: &mut u8, open: &mut bool) {
+    if !*open {
+        *code_at = *w;
+        *w += 1;
+        *code = 1;
+        *open = true;
+    }
+    if b == 0 {
+        out[*code_at] = *code;
+        *code_at = *w;
+        *w += 1;
+        *code = 1;
+    } else {
+        out[*w] = b;
+        *w += 1;
+        *code += 1;
+        if *code == 0xFF {
+            out[*code_at] = 0xFF;
+            *open = false;
+        }
+    }
 }
 
 /// Frames an encoded body: appends the CRC, COBS-encodes and appends the delimiter.
@@ -127,8 +123,8 @@ pub fn frame_body(body: &[u8]) -> WireFrame {
     debug_assert!(body.len() <= MAX_BODY, "body over MAX_BODY");
     let n = body.len().min(MAX_BODY);
     let mut out = [0u8; MAX_WIRE];
-    // Cannot fail: MAX_WIRE is the COBS worst case for MAX_BODY + CRC_LEN bytes plus the delimiter.
-    let len = encode_parts(&[&body[..n]], MAX_WIRE, |i, b| out[i] = b).unwrap_or(0);
+    // Cannot fail: MAX_WIRE is max_frame_len(MAX_BODY).
+    let len = encode_into(&[&body[..n]], &mut out).unwrap_or(0);
     let mut v = WireFrame::new();
     let _ = v.extend_from_slice(&out[..len]);
     v

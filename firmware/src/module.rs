@@ -10,7 +10,7 @@ use heapless::Deque;
 use crate::calibration::{BandCalibration, PAGE_SIZE, StoredState};
 use crate::config::Settings;
 use crate::control::{BandController, ControlParams, ControlState};
-use crate::frame::{FrameDecoder, encode_parts};
+use crate::frame::{FrameDecoder, MAX_WIRE, encode_into, max_frame_len};
 use crate::ladder::Pull;
 use crate::packet::*;
 use crate::scan::{ScanAction, Scanner};
@@ -126,16 +126,34 @@ impl TxQueue {
     /// Queues the frame of the body made of `parts` (CRC, COBS and delimiter added); false,
     /// and nothing queued, when it does not fit.
     fn push_frame(&mut self, parts: &[&[u8]]) -> bool {
+        let body_len: usize = parts.iter().map(|p| p.len()).sum();
+        let worst = max_frame_len(body_len);
         let free = TX_CAPACITY - self.len;
         let tail = (self.head + self.len) & Self::MASK;
-        let buf = &mut self.buf;
-        match encode_parts(parts, free, |i, b| buf[(tail + i) & Self::MASK] = b) {
-            Some(n) => {
-                self.len += n;
-                true
-            }
-            None => false,
+        let contiguous = free.min(TX_CAPACITY - tail);
+        if contiguous >= worst {
+            // The usual case: encoded in place at the ring's tail.
+            return match encode_into(parts, &mut self.buf[tail..tail + contiguous]) {
+                Some(n) => {
+                    self.len += n;
+                    true
+                }
+                None => false,
+            };
         }
+        // Across the ring's end, or nearly full: encode aside, then copy if it fits.
+        let mut frame = [0u8; MAX_WIRE];
+        let Some(n) = encode_into(parts, &mut frame) else {
+            return false;
+        };
+        if n > free {
+            return false;
+        }
+        let first = n.min(TX_CAPACITY - tail);
+        self.buf[tail..tail + first].copy_from_slice(&frame[..first]);
+        self.buf[..n - first].copy_from_slice(&frame[first..n]);
+        self.len += n;
+        true
     }
 
     /// Moves up to `out.len()` queued bytes into `out` (with `at_delimiter`, no further than
@@ -906,5 +924,61 @@ impl Node {
     fn finish_sweep(&mut self) {
         self.flush_batch(true);
         self.sweep = None;
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::frame::frame_body;
+
+    #[test]
+    fn tx_ring_keeps_frames_whole_across_its_wrap_and_refuses_what_does_not_fit() {
+        let mut q = TxQueue::new();
+        let mut expected: heapless::Deque<u8, { 2 * TX_CAPACITY }> = heapless::Deque::new();
+        let mut out = [0u8; 700];
+        let mut seed = 7u32;
+        let mut rand = move || {
+            seed = seed.wrapping_mul(1_103_515_245).wrapping_add(12_345);
+            seed >> 8
+        };
+        let (mut refused, mut popped) = (0, 0);
+        for round in 0..400 {
+            let len = (rand() % MAX_BODY as u32) as usize;
+            let mut body = [0u8; MAX_BODY];
+            for b in &mut body[..len] {
+                *b = (rand() % 4) as u8 * 85;
+            }
+            let frame = frame_body(&body[..len]);
+            let cut = len / 3;
+            let fits = TX_CAPACITY - q.len() >= frame.len();
+            assert_eq!(q.push_frame(&[&body[..cut], &body[cut..len]]), fits);
+            if fits {
+                for &b in &frame {
+                    expected.push_back(b).unwrap();
+                }
+            } else {
+                refused += 1;
+            }
+            assert_eq!(q.len(), expected.len());
+            // Drain less than was queued, so the ring fills up and wraps.
+            let take = (rand() % 300) as usize;
+            let at_delimiter = round % 3 == 0;
+            let n = q.pop(&mut out[..take], at_delimiter);
+            popped += n;
+            for (i, &b) in out[..n].iter().enumerate() {
+                assert_eq!(Some(b), expected.pop_front());
+                if at_delimiter && b == 0 {
+                    assert_eq!(i, n - 1, "stopped after the delimiter");
+                }
+            }
+            assert!(n <= take && (at_delimiter || n == take.min(q.len() + n)));
+        }
+        assert!(refused > 0 && popped > TX_CAPACITY, "{refused} refused, {popped} popped");
+        while let Some(b) = expected.pop_front() {
+            assert_eq!(q.pop(&mut out[..1], false), 1);
+            assert_eq!(out[0], b);
+        }
+        assert!(q.is_empty());
     }
 }

@@ -3,7 +3,8 @@
 mod common;
 
 use meshtwin_firmware::frame::{
-    CRC_INIT, FrameDecoder, crc16_update, decode_frame, encode_frame, encode_parts, frame_body, unframe,
+    CRC_INIT, FrameDecoder, crc16_update, decode_frame, encode_frame, encode_into, frame_body,
+    max_frame_len, unframe,
 };
 use meshtwin_firmware::packet::*;
 use proptest::prelude::*;
@@ -191,13 +192,12 @@ proptest! {
         prop_assert_eq!(frame_body(&body).to_vec(), expected.clone());
         // The same frame from two parts, and nothing when it does not fit.
         let k = cut.index(body.len() + 1);
-        let mut out = vec![0u8; expected.len()];
-        let n = encode_parts(&[&body[..k], &body[k..]], out.len(), |i, b| out[i] = b);
+        let mut out = vec![0u8; max_frame_len(body.len())];
+        let n = encode_into(&[&body[..k], &body[k..]], &mut out);
         prop_assert_eq!(n, Some(expected.len()));
-        prop_assert_eq!(&out, &expected);
-        let mut small = vec![0u8; expected.len() - 1];
-        let cap = small.len();
-        prop_assert_eq!(encode_parts(&[&body], cap, |i, b| small[i] = b), None);
+        prop_assert_eq!(&out[..expected.len()], &expected[..]);
+        let mut small = vec![0u8; max_frame_len(body.len()) - 1];
+        prop_assert_eq!(encode_into(&[&body], &mut small), None);
     }
 
     #[test]

@@ -141,3 +141,73 @@ fn unanswered_commands_are_retried_then_reported_failed() {
     );
     assert_eq!(r.in_flight(), 0);
 }
+
+/// A module whose four UART links are up (it heard a hello on each), its output drained.
+fn linked_module() -> meshtwin_firmware::Module {
+    use meshtwin_firmware::{Module, ModuleConfig, encode_frame};
+    let mut m = Module::new(
+        ModuleConfig {
+            id: 0x51,
+            kind: ModuleKind::Sensing,
+            bands: 0x0F,
+        },
+        None,
+        0,
+    );
+    for p in 0..UART_PORTS as u8 {
+        let h = encode_frame(&Packet::Hello(Hello {
+            id: 0x100 + p as u64,
+            port: 1,
+        }));
+        m.receive(p, &h, 0);
+    }
+    let mut buf = [0u8; 256];
+    for p in 0..PORT_COUNT as u8 {
+        while m.pop_tx(p, &mut buf) != 0 {}
+    }
+    m
+}
+
+proptest! {
+    #![proptest_config(Config { cases: 256, rng_seed: RngSeed::Fixed(11), failure_persistence: None, ..Config::default() })]
+
+    /// A module passes a routed packet on by patching the received bytes: the frame it sends
+    /// is exactly the encoding of the packet with the hop counter advanced and the in-port
+    /// appended to the return path (or nothing, counted as dropped, when that path is full).
+    #[test]
+    fn a_forwarded_frame_is_the_packet_with_hop_and_return_path_advanced(
+        tag in any::<u16>(),
+        route in common::hops_strategy(MAX_HOPS + 1),
+        ret in prop_oneof![
+            4 => common::hops_strategy(MAX_HOPS + 1),
+            1 => Just(Hops::from_slice(&[2u8; MAX_HOPS]).unwrap()),
+        ],
+        message in common::message_strategy(),
+        at in any::<prop::sample::Index>(),
+        in_port in 0u8..=USB_PORT,
+    ) {
+        use meshtwin_firmware::encode_frame;
+        prop_assume!(!route.is_empty());
+        let hop = at.index(route.len()) as u8;
+        let p = Routed { tag, hop, route, ret, message };
+        let mut m = linked_module();
+        let before = *m.stats();
+        m.receive(in_port, &encode_frame(&Packet::Routed(p.clone())), 10);
+        prop_assert_eq!(m.stats().frames_in, before.frames_in + 1);
+        let out = p.route[hop as usize];
+        let mut expected = p.clone();
+        expected.hop += 1;
+        let mut buf = vec![0u8; 4096];
+        let n = m.pop_tx_frame(out, &mut buf);
+        if expected.ret.push(in_port).is_ok() {
+            prop_assert_eq!(&buf[..n], &encode_frame(&Packet::Routed(expected))[..]);
+            prop_assert_eq!(m.stats().forwarded, before.forwarded + 1);
+        } else {
+            prop_assert_eq!(n, 0);
+            prop_assert_eq!(m.stats().dropped, before.dropped + 1);
+        }
+        for q in 0..PORT_COUNT as u8 {
+            prop_assert_eq!(m.tx_len(q), 0, "port {}", q);
+        }
+    }
+}

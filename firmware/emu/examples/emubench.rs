@@ -144,6 +144,10 @@ fn main() -> anyhow::Result<()> {
             );
         }
         let far = vec![1u8; n - 1];
+        let timeline = profile && n > 2;
+        if timeline {
+            host.harness.timeline_start(1)?;
+        }
         host.harness.trace(true)?;
         let (_, rtt) = host
             .request(&far, Message::ReadLengths, 500_000)?
@@ -156,6 +160,18 @@ fn main() -> anyhow::Result<()> {
         }
         let (bytes, byte_ns) = host.harness.trace(false)?;
         let sweep = hop_delays(&split_frames(&bytes, byte_ns), n, Kind::Sweep);
+        let hop_samples = if timeline {
+            let windows: Vec<(u64, u64)> = routed
+                .windows
+                .iter()
+                .chain(&sweep.windows)
+                .filter(|w| w.0 == 1)
+                .map(|w| (w.1, w.2))
+                .collect();
+            host.harness.timeline_stop(1, &windows)?
+        } else {
+            Vec::new()
+        };
 
         let sweeps = 20;
         let sampled = profile && n > 1;
@@ -220,7 +236,14 @@ fn main() -> anyhow::Result<()> {
             n as f64 * 1e3 / ss
         );
         if sampled {
-            print_profile(&tc.firmware, &samples);
+            print_profile(&tc.firmware, &samples, "during the sweeps");
+        }
+        if timeline {
+            print_profile(
+                &tc.firmware,
+                &hop_samples,
+                "from a frame's end to its forwarding's first byte (routed and sweep, both ways)",
+            );
         }
         if stats.overruns != 0 || stats.late != 0 {
             println!(
@@ -244,6 +267,8 @@ struct Delays {
     down: Option<f64>,
     up: Option<f64>,
     turn: Option<f64>,
+    /// (module, frame end ns, forwarding start ns) of every hop measured.
+    windows: Vec<(usize, u64, u64)>,
 }
 
 fn fmt_us(v: Option<f64>) -> String {
@@ -277,8 +302,10 @@ fn hop_delays(frames: &[WireFrame], n: usize, kind: Kind) -> Delays {
             .find(|(d, f)| *d == down && f.from == from && f.to == to)
             .map(|(_, f)| *f)
     };
-    let gap = |a: Option<&WireFrame>, b: Option<&WireFrame>| match (a, b) {
+    let mut windows = Vec::new();
+    let mut gap = |a: Option<&WireFrame>, b: Option<&WireFrame>| match (a, b) {
         (Some(a), Some(b)) if b.first_start_ns >= a.end_ns => {
+            windows.push((a.to, a.end_ns, b.first_start_ns));
             Some((b.first_start_ns - a.end_ns) as f64 / 1e3)
         }
         _ => None,
@@ -298,11 +325,12 @@ fn hop_delays(frames: &[WireFrame], n: usize, kind: Kind) -> Delays {
         down: mean(&down),
         up: mean(&up),
         turn,
+        windows,
     }
 }
 
 /// Prints the share of samples per function (top 8), or per address without llvm-symbolizer.
-fn print_profile(elf: &std::path::Path, samples: &[(u32, u64)]) {
+fn print_profile(elf: &std::path::Path, samples: &[(u32, u64)], what: &str) {
     use std::io::Write;
     use std::process::{Command, Stdio};
     let total: u64 = samples.iter().map(|s| s.1).sum();
@@ -338,8 +366,8 @@ fn print_profile(elf: &std::path::Path, samples: &[(u32, u64)]) {
     }
     let mut v: Vec<_> = by.into_iter().collect();
     v.sort_by_key(|e| std::cmp::Reverse(e.1));
-    println!("    module 1 during the sweeps ({total} samples):");
-    for (name, k) in v.into_iter().take(8) {
+    println!("    module 1 {what} ({total} samples):");
+    for (name, k) in v.into_iter().take(12) {
         println!("    {:5.1} %  {name}", 100.0 * k as f64 / total as f64);
     }
 }

@@ -162,6 +162,8 @@ export class Chip {
     // PC sampling (`profile`): every n-th instruction, 0 = off.
     this.profileEvery = 0;
     this.profile = new Map();
+    // Timeline (`timeline`): time (ns) and PC of every instruction while on, else null.
+    this.timeline = null;
     this.usbConnected = false;
     this.boot();
   }
@@ -281,6 +283,7 @@ export class Chip {
           const pc = core.PC;
           this.profile.set(pc, (this.profile.get(pc) || 0) + 1);
         }
+        if (this.timeline) this.timeline.push(clock.nanos, core.PC);
         const cycles = core.executeInstruction();
         clock.tick(cycles * CYCLE_NS);
         n++;
@@ -466,6 +469,31 @@ export function handle(cmd) {
       events.sort((a, b) => a[0] - b[0]);
       for (const w of mesh.wireList) w.trace = cmd.on ? [] : null;
       return { ok: true, byte_ns: mesh.wireList.length ? mesh.wireList[0].byteNs() : 0, events };
+    }
+    case 'timeline': {
+      // Starts (on = true) recording the time and PC of every instruction of one module, or
+      // stops it (on = false) and returns, as [pc, count] pairs, the instructions executed in
+      // the given windows ([[start ns, end ns], ...], each start inclusive, end exclusive).
+      const c = mesh.chips[cmd.module];
+      if (!c) throw new Error(`no module ${cmd.module}`);
+      if (cmd.on) {
+        c.timeline = [];
+        return { ok: true, samples: [] };
+      }
+      const windows = cmd.windows || [];
+      if (!Array.isArray(windows) || windows.some((w) => !Array.isArray(w) || w.length !== 2)) {
+        throw new Error('windows must be [[start ns, end ns], ...]');
+      }
+      const t = c.timeline || [];
+      c.timeline = null;
+      const counts = new Map();
+      for (let i = 0; i < t.length; i += 2) {
+        const ns = t[i];
+        if (windows.some(([a, b]) => ns >= a && ns < b)) {
+          counts.set(t[i + 1], (counts.get(t[i + 1]) || 0) + 1);
+        }
+      }
+      return { ok: true, samples: [...counts.entries()] };
     }
     case 'restart':
       mesh.restart(cmd.module);

@@ -420,6 +420,27 @@ impl Harness {
         Ok((events, byte_ns))
     }
 
+    /// Starts recording the time and program counter of every instruction of module
+    /// `module` (for [`Harness::timeline_stop`]; memory grows with emulated time: keep it short).
+    pub fn timeline_start(&mut self, module: usize) -> Result<(), EmuError> {
+        self.call(json!({"op": "timeline", "module": module, "on": true}))?;
+        Ok(())
+    }
+
+    /// Stops the recording of [`Harness::timeline_start`] and returns the instructions module
+    /// `module` executed within `windows` (emulated nanoseconds, start inclusive, end
+    /// exclusive) as (address, count) pairs.
+    pub fn timeline_stop(
+        &mut self,
+        module: usize,
+        windows: &[(u64, u64)],
+    ) -> Result<Vec<(u32, u64)>, EmuError> {
+        let w: Vec<[u64; 2]> = windows.iter().map(|&(a, b)| [a, b]).collect();
+        let v = self.call(json!({"op": "timeline", "module": module, "on": false, "windows": w}))?;
+        serde_json::from_value(v["samples"].clone())
+            .map_err(|e| EmuError::Protocol(format!("timeline samples: {e}")))
+    }
+
     /// Restarts module `module` (a power cycle: RAM lost, flash kept).
     pub fn restart(&mut self, module: usize) -> Result<(), EmuError> {
         self.call(json!({"op": "restart", "module": module}))?;
