@@ -70,51 +70,74 @@ pub fn encode_into(parts: &[&[u8]], out: &mut [u8]) -> Option<usize> {
         return None;
     }
     let mut crc = CRC_INIT;
-    // Offset of the open block's code byte, next free offset, the open block's code, and
-    // whether a block is open. Every index stays below max_frame_len(body_len) <= out.len().
-    let mut code_at = 0usize;
-    let mut w = 1usize;
-    let mut code = 1u8;
-    let mut open = true;
-    let [lo, hi] = {
-        for part in parts {
-            for &b in *part {
-                crc = crc16_update(crc, b);
-                cobs_put(out, b, &mut code_at, &mut w, &mut code, &mut open);
-            }
+    for part in parts {
+        for &b in *part {
+            crc = crc16_update(crc, b);
         }
-        (!crc).to_le_bytes()
-    };
-    cobs_put(out, lo, &mut code_at, &mut w, &mut code, &mut open);
-    cobs_put(out, hi, &mut code_at, &mut w, &mut code, &mut open);
-    if open {
-        out[code_at] = code;
     }
-    out[w] = 0;
-    Some(w + 1)
+    let mut enc = CobsWriter {
+        code_at: 0,
+        w: 1,
+        run: 0,
+        open: true,
+    };
+    for part in parts {
+        enc.feed(out, part);
+    }
+    enc.feed(out, &(!crc).to_le_bytes());
+    Some(enc.finish(out))
 }
 
-#[inline(always)]
-fn cobs_put(out: &mut [u8], b: u8, code_at: &mut usize, w: &mut usize, code: &mut u8, open: &mut bool) {
-    if !*open {
-        *code_at = *w;
-        *w += 1;
-        *code = 1;
-        *open = true;
-    }
-    if b == 0 {
-        out[*code_at] = *code;
-        *code_at = *w;
-        *w += 1;
-        *code = 1;
-    } else {
-        out[*w] = b;
-        *w += 1;
-        *code += 1;
-        if *code == 0xFF {
-            out[*code_at] = 0xFF;
-            *open = false;
+/// The state of [`encode_into`]'s COBS pass: runs of non-zero bytes are copied whole.
+struct CobsWriter {
+    /// Offset of the open block's code byte.
+    code_at: usize,
+    /// Next free offset.
+    w: usize,
+    /// Data bytes in the open block (0..=254).
+    run: usize,
+    /// Whether a block is open (after a full block the next opens only if bytes follow).
+    open: bool,
+}
+
+impl CobsWriter {
+    fn feed(&mut self, out: &mut [u8], mut data: &[u8]) {
+        while !data.is_empty() {
+            if !self.open {
+                self.code_at = self.w;
+                self.w += 1;
+                self.run = 0;
+                self.open = true;
+            }
+            let take = data.len().min(254 - self.run);
+            let chunk = &data[..take];
+            let zero = chunk.iter().position(|&b| b == 0);
+            let n = zero.unwrap_or(take);
+            out[self.w..self.w + n].copy_from_slice(&chunk[..n]);
+            self.w += n;
+            self.run += n;
+            if zero.is_some() {
+                out[self.code_at] = self.run as u8 + 1;
+                self.code_at = self.w;
+                self.w += 1;
+                self.run = 0;
+                data = &data[n + 1..];
+            } else {
+                if self.run == 254 {
+                    out[self.code_at] = 0xFF;
+                    self.open = false;
+                }
+                data = &data[n..];
+            }
         }
+    }
+
+    fn finish(self, out: &mut [u8]) -> usize {
+        if self.open {
+            out[self.code_at] = self.run as u8 + 1;
+        }
+        out[self.w] = 0;
+        self.w + 1
     }
 }
 

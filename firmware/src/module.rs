@@ -86,6 +86,11 @@ struct Sweep {
     pending: u8,
     deadline_us: u64,
     incomplete: bool,
+    /// This module's own record is still to be added (at the first poll after the request,
+    /// so that the request's forwarding goes out before the record is computed).
+    own_due: bool,
+    /// Time the request arrived (the own record's time).
+    requested_us: u64,
     /// Records not yet sent up, encoded as they go on the wire ([`Query::record_len`] each).
     batch: heapless::Vec<u8, { MAX_BODY - SWEEP_REPLY_HEADER }>,
     /// Records in `batch`.
@@ -159,6 +164,9 @@ impl TxQueue {
     /// Moves up to `out.len()` queued bytes into `out` (with `at_delimiter`, no further than
     /// the first frame delimiter); returns how many.
     fn pop(&mut self, out: &mut [u8], at_delimiter: bool) -> usize {
+        if self.len == 0 {
+            return 0;
+        }
         let mut n = out.len().min(self.len);
         let first = n.min(TX_CAPACITY - self.head);
         if at_delimiter {
@@ -431,7 +439,7 @@ impl Node {
     fn next_deadline_us(&self) -> u64 {
         let mut t = self.next_hello_us.min(self.scanner.next_deadline_us());
         if let Some(s) = &self.sweep {
-            t = t.min(s.deadline_us);
+            t = t.min(if s.own_due { 0 } else { s.deadline_us });
         }
         if !self.actions.is_empty() {
             t = 0;
@@ -454,6 +462,9 @@ impl Node {
         }
         if now_us >= self.next_hello_us {
             self.send_hellos(now_us);
+        }
+        if self.add_own_record() {
+            self.flush_if_idle();
         }
         if self.sweep.as_ref().is_some_and(|s| now_us >= s.deadline_us) {
             if let Some(s) = &mut self.sweep {
@@ -819,13 +830,6 @@ impl Node {
                 self.send_parts(q, &[&fwd[..n]]);
             }
         }
-        let mut batch = heapless::Vec::new();
-        let mut rec = [0u8; 64];
-        let len = self
-            .record(s.query, now_us)
-            .encode_into(&mut rec)
-            .unwrap_or(0);
-        let _ = batch.extend_from_slice(&rec[..len]);
         self.sweep = Some(Sweep {
             sweep: s.sweep,
             query: s.query,
@@ -833,14 +837,36 @@ impl Node {
             pending,
             deadline_us: now_us + wait as u64,
             incomplete: false,
-            batch,
-            count: 1,
+            own_due: true,
+            requested_us: now_us,
+            batch: heapless::Vec::new(),
+            count: 0,
         });
         if pending == 0 {
+            // A leaf: nothing to forward, answer at once.
             self.finish_sweep();
-        } else {
-            self.flush_if_idle();
         }
+    }
+
+    /// Adds this module's own record to the sweep's batch if it is still due; true if it was.
+    fn add_own_record(&mut self) -> bool {
+        let Some((query, at)) = self
+            .sweep
+            .as_ref()
+            .filter(|sw| sw.own_due)
+            .map(|sw| (sw.query, sw.requested_us))
+        else {
+            return false;
+        };
+        let mut rec = [0u8; 64];
+        let len = self.record(query, at).encode_into(&mut rec).unwrap_or(0);
+        if let Some(sw) = &mut self.sweep {
+            sw.own_due = false;
+            if sw.batch.extend_from_slice(&rec[..len]).is_ok() {
+                sw.count += 1;
+            }
+        }
+        true
     }
 
     fn on_sweep_reply(&mut self, port: u8, r: &SweepReplyRef<'_>) {
@@ -922,6 +948,16 @@ impl Node {
     }
 
     fn finish_sweep(&mut self) {
+        if self.sweep.as_ref().is_some_and(|sw| sw.own_due) {
+            if self
+                .sweep
+                .as_ref()
+                .is_some_and(|sw| sw.count as usize >= sw.query.records_per_frame())
+            {
+                self.flush_batch(false);
+            }
+            self.add_own_record();
+        }
         self.flush_batch(true);
         self.sweep = None;
     }

@@ -307,6 +307,50 @@ fn main() -> ! {
         Staged::EMPTY,
         Staged::EMPTY,
     ];
+    // Transmit as much as each port accepts (after receiving, so that a frame passing through
+    // leaves before the scan's ADC conversions, and again after the actions).
+    macro_rules! transmit {
+        () => {{
+            let s = &mut staged;
+            let chunk = s[0].refill(module, 0);
+            if !chunk.is_empty()
+                && let Ok(rest) = uart0.write_raw(chunk)
+            {
+                let n = chunk.len() - rest.len();
+                s[0].consume(n);
+            }
+            let chunk = s[1].refill(module, 1);
+            if !chunk.is_empty()
+                && let Ok(rest) = uart1.write_raw(chunk)
+            {
+                let n = chunk.len() - rest.len();
+                s[1].consume(n);
+            }
+            macro_rules! pio_send {
+                ($port:expr, $tx:expr) => {{
+                    let st = &mut s[$port as usize];
+                    let chunk = st.refill(module, $port);
+                    let mut n = 0;
+                    for &b in chunk {
+                        if !$tx.write(b as u32) {
+                            break;
+                        }
+                        n += 1;
+                    }
+                    st.consume(n);
+                }};
+            }
+            pio_send!(2u8, tx2);
+            pio_send!(3u8, tx3);
+            let st = &mut s[USB_PORT as usize];
+            let chunk = st.refill(module, USB_PORT);
+            if !chunk.is_empty()
+                && let Ok(n) = serial.write(chunk)
+            {
+                st.consume(n);
+            }
+        }};
+    }
     let mut rx = [0u8; 64];
     loop {
         let now = timer.get_counter().ticks();
@@ -329,6 +373,8 @@ fn main() -> ! {
         {
             module.receive(USB_PORT, &rx[..n], now);
         }
+
+        transmit!();
 
         // Hardware actions.
         while let Some(a) = module.poll(now) {
@@ -365,45 +411,6 @@ fn main() -> ! {
                 Action::WriteFlash(page) => flash_page::write(&page),
             }
         }
-
-        // Transmit as much as each port accepts.
-        let s = &mut staged;
-        let chunk = s[0].refill(module, 0);
-        if !chunk.is_empty()
-            && let Ok(rest) = uart0.write_raw(chunk)
-        {
-            let n = chunk.len() - rest.len();
-            s[0].consume(n);
-        }
-        let chunk = s[1].refill(module, 1);
-        if !chunk.is_empty()
-            && let Ok(rest) = uart1.write_raw(chunk)
-        {
-            let n = chunk.len() - rest.len();
-            s[1].consume(n);
-        }
-        macro_rules! pio_send {
-            ($port:expr, $tx:expr) => {{
-                let st = &mut s[$port as usize];
-                let chunk = st.refill(module, $port);
-                let mut n = 0;
-                for &b in chunk {
-                    if !$tx.write(b as u32) {
-                        break;
-                    }
-                    n += 1;
-                }
-                st.consume(n);
-            }};
-        }
-        pio_send!(2u8, tx2);
-        pio_send!(3u8, tx3);
-        let st = &mut s[USB_PORT as usize];
-        let chunk = st.refill(module, USB_PORT);
-        if !chunk.is_empty()
-            && let Ok(n) = serial.write(chunk)
-        {
-            st.consume(n);
-        }
+        transmit!();
     }
 }
