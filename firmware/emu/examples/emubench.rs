@@ -144,34 +144,51 @@ fn main() -> anyhow::Result<()> {
             );
         }
         let far = vec![1u8; n - 1];
+        // Per-hop delays: five traced far reads and sweeps (the delays depend on where in its
+        // main loop a module is when a frame ends); the first of them also profiled.
         let timeline = profile && n > 2;
-        if timeline {
-            host.harness.timeline_start(1)?;
+        let mut routed = Delays::default();
+        let mut sweep = Delays::default();
+        let mut hop_samples = Vec::new();
+        let mut rtt = 0;
+        for round in 0..5 {
+            if timeline && round == 0 {
+                host.harness.timeline_start(1)?;
+            }
+            host.harness.trace(true)?;
+            let (_, t) = host
+                .request(&far, Message::ReadLengths, 500_000)?
+                .context("farthest module did not answer")?;
+            if round == 0 {
+                rtt = t;
+            }
+            let (bytes, byte_ns) = host.harness.trace(true)?;
+            let r = hop_delays(&split_frames(&bytes, byte_ns), n, Kind::Routed);
+            let s = host.sweep(Query::Lengths, 50_000, 2_000, 200_000)?;
+            if s.records.len() != n {
+                bail!("traced sweep incomplete: {} records", s.records.len());
+            }
+            let (bytes, byte_ns) = host.harness.trace(false)?;
+            let w = hop_delays(&split_frames(&bytes, byte_ns), n, Kind::Sweep);
+            if timeline && round == 0 {
+                let windows: Vec<(u64, u64)> = r
+                    .windows
+                    .iter()
+                    .chain(&w.windows)
+                    .filter(|w| w.0 == 1)
+                    .map(|w| (w.1, w.2))
+                    .collect();
+                hop_samples = host.harness.timeline_stop(1, &windows)?;
+            }
+            routed.extend(r);
+            sweep.extend(w);
+            host.harness.run(1_000, &[], false)?;
         }
-        host.harness.trace(true)?;
-        let (_, rtt) = host
-            .request(&far, Message::ReadLengths, 500_000)?
-            .context("farthest module did not answer")?;
-        let (bytes, byte_ns) = host.harness.trace(true)?;
-        let routed = hop_delays(&split_frames(&bytes, byte_ns), n, Kind::Routed);
-        let s = host.sweep(Query::Lengths, 50_000, 2_000, 200_000)?;
-        if s.records.len() != n {
-            bail!("traced sweep incomplete: {} records", s.records.len());
-        }
-        let (bytes, byte_ns) = host.harness.trace(false)?;
-        let sweep = hop_delays(&split_frames(&bytes, byte_ns), n, Kind::Sweep);
-        let hop_samples = if timeline {
-            let windows: Vec<(u64, u64)> = routed
-                .windows
-                .iter()
-                .chain(&sweep.windows)
-                .filter(|w| w.0 == 1)
-                .map(|w| (w.1, w.2))
-                .collect();
-            host.harness.timeline_stop(1, &windows)?
-        } else {
-            Vec::new()
-        };
+        let all: Vec<f64> = [&routed.down, &routed.up, &sweep.down, &sweep.up]
+            .into_iter()
+            .flatten()
+            .copied()
+            .collect();
 
         let sweeps = 20;
         let sampled = profile && n > 1;
@@ -213,16 +230,20 @@ fn main() -> anyhow::Result<()> {
             wall_s / emu_s,
         );
         println!(
-            "    per hop (us, mean over modules 1..{}): routed request forwarded {}, reply forwarded {}, \
-             target turnaround {}; sweep request forwarded {}, subtree reply sent on {} after the \
-             child's last reply ({} at the leaf after its request)",
+            "    per hop (us, mean of 5 rounds over modules 1..{}): routed request forwarded {}, \
+             reply forwarded {}, target turnaround {}; sweep request forwarded {}, subtree reply \
+             sent on {} after the child's last reply ({} at the leaf after its request); \
+             all forwarding {} (min {}, max {})",
             n - 1,
-            fmt_us(routed.down),
-            fmt_us(routed.up),
-            fmt_us(routed.turn),
-            fmt_us(sweep.down),
-            fmt_us(sweep.up),
-            fmt_us(sweep.turn),
+            fmt_us(mean(&routed.down)),
+            fmt_us(mean(&routed.up)),
+            fmt_us(mean(&routed.turn)),
+            fmt_us(mean(&sweep.down)),
+            fmt_us(mean(&sweep.up)),
+            fmt_us(mean(&sweep.turn)),
+            fmt_us(mean(&all)),
+            fmt_us(all.iter().copied().reduce(f64::min)),
+            fmt_us(all.iter().copied().reduce(f64::max)),
         );
         let (se, sr, ss) = simulated(n)?;
         println!(
@@ -261,14 +282,24 @@ enum Kind {
     Sweep,
 }
 
-/// Mean delays in microseconds: forwarding toward the target (`down`), forwarding toward the
-/// relay (`up`) and the far end's turnaround (`turn`), None where the chain has no such hop.
+/// Delays in microseconds: forwarding toward the target (`down`), forwarding toward the
+/// relay (`up`) and the far end's turnaround (`turn`), one per hop measured.
+#[derive(Default)]
 struct Delays {
-    down: Option<f64>,
-    up: Option<f64>,
-    turn: Option<f64>,
+    down: Vec<f64>,
+    up: Vec<f64>,
+    turn: Vec<f64>,
     /// (module, frame end ns, forwarding start ns) of every hop measured.
     windows: Vec<(usize, u64, u64)>,
+}
+
+impl Delays {
+    fn extend(&mut self, o: Delays) {
+        self.down.extend(o.down);
+        self.up.extend(o.up);
+        self.turn.extend(o.turn);
+        self.windows.extend(o.windows);
+    }
 }
 
 fn fmt_us(v: Option<f64>) -> String {
@@ -316,14 +347,16 @@ fn hop_delays(frames: &[WireFrame], n: usize, kind: Kind) -> Delays {
         down.extend(gap(find(true, m - 1, m), find(true, m, m + 1)));
         up.extend(gap(find(false, m + 1, m), find(false, m, m - 1)));
     }
-    let turn = if n >= 2 {
+    let turn: Vec<f64> = if n >= 2 {
         gap(find(true, n - 2, n - 1), find(false, n - 1, n - 2))
+            .into_iter()
+            .collect()
     } else {
-        None
+        Vec::new()
     };
     Delays {
-        down: mean(&down),
-        up: mean(&up),
+        down,
+        up,
         turn,
         windows,
     }

@@ -2,7 +2,9 @@
 //! paper) against one sweep, next to the wire-time lower bound, on simulated 1 Mbaud links.
 //!
 //! `cargo run --release -p meshtwin-meshsim --example readbench`
-//! (`-- --baud 115200` for another link rate; all times are simulated, not wall-clock).
+//! (`-- --baud 115200` for another link rate, `--processing-us 5` for another per-frame
+//! processing time than the default, the board binary's measured 51 us; all times are
+//! simulated, not wall-clock).
 
 use meshtwin_firmware::config::Settings;
 use meshtwin_firmware::host::RequesterConfig;
@@ -40,6 +42,7 @@ fn bench(
     name: &'static str,
     topo: Topology,
     baud: u32,
+    processing_ns: u64,
     scan_period_us: u32,
 ) -> anyhow::Result<Row> {
     let settings = Settings {
@@ -49,6 +52,7 @@ fn bench(
     let config = SimConfig {
         baud,
         settings,
+        processing_ns,
         ..SimConfig::default()
     };
     let n = topo.modules.len();
@@ -166,11 +170,25 @@ fn main() -> anyhow::Result<()> {
         .map(|b| b.parse())
         .transpose()?
         .unwrap_or(1_000_000u32);
+    let processing_ns = match args.iter().position(|a| a == "--processing-us") {
+        Some(i) => {
+            let us: f64 = args
+                .get(i + 1)
+                .ok_or_else(|| anyhow::anyhow!("--processing-us needs a value"))?
+                .parse()?;
+            anyhow::ensure!(
+                us.is_finite() && us >= 0.0,
+                "--processing-us must be a non-negative number"
+            );
+            (us * 1000.0).round() as u64
+        }
+        None => SimConfig::default().processing_ns,
+    };
     let started = std::time::Instant::now();
     // Sensing cadence does not change the traffic; a slower scan keeps the 1 000-module
     // simulation cheap.
     let rows = [
-        bench("wall 6x6 vertices", Topology::wall(), baud, 2_000)?,
+        bench("wall 6x6 vertices", Topology::wall(), baud, processing_ns, 2_000)?,
         bench(
             "wall, interior relay",
             Topology {
@@ -179,11 +197,22 @@ fn main() -> anyhow::Result<()> {
                 ..Topology::wall()
             },
             baud,
+            processing_ns,
             2_000,
         )?,
-        bench("mesh 15x35 vertices", Topology::thousand(), baud, 50_000)?,
+        bench(
+            "mesh 15x35 vertices",
+            Topology::thousand(),
+            baud,
+            processing_ns,
+            50_000,
+        )?,
     ];
-    println!("Full read of all band lengths at {baud} baud (simulated time; 10 bits per byte)");
+    println!(
+        "Full read of all band lengths at {baud} baud, {:.1} us processing per frame (simulated \
+         time; 10 bits per byte)",
+        processing_ns as f64 / 1000.0
+    );
     println!(
         "| mesh | modules | relay ports | max hops | discovery: sweep ms / polled ms | polled read ms | polled Hz | sweep ms (max) | sweep Hz | complete | wire bound ms (even / BFS tree) | bytes into relay per sweep | per-hop latency us |"
     );

@@ -26,7 +26,13 @@ pub struct SimConfig {
     pub baud: u32,
     /// Payload rate of the relay's USB link, bytes per second.
     pub usb_bytes_per_s: u64,
-    /// Time from a module receiving input to its output starting, nanoseconds.
+    /// Time from a module receiving input to its output starting, nanoseconds. The default,
+    /// 51 us, is what the board binary measures in rp2040js: the mean delay from a frame's last
+    /// byte to the first byte of its forwarding over 5 traced far reads and sweeps of the
+    /// 8-module chain (`cargo run --release -p meshtwin-fwemu --example emubench`, "all
+    /// forwarding", firmware/README.md; 22 to 141 us depending on where in its main loop the
+    /// module is). A target's answer (computing its record) takes about 100 us there; the
+    /// simulator charges every frame the same.
     pub processing_ns: u64,
     /// Probability that a byte on a UART link arrives with one bit flipped.
     pub corruption: f64,
@@ -49,7 +55,7 @@ impl Default for SimConfig {
         Self {
             baud: 1_000_000,
             usb_bytes_per_s: 1_000_000,
-            processing_ns: 5_000,
+            processing_ns: 51_000,
             corruption: 0.0,
             loss: 0.0,
             noise_counts: 2.0,
