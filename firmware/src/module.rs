@@ -659,7 +659,9 @@ impl Node {
             self.stats.dropped += 1;
             return;
         };
-        let Node { tx, scratch, stats, .. } = self;
+        let Node {
+            tx, scratch, stats, ..
+        } = self;
         if !tx[port as usize].push_frame(&[&scratch[..n]]) {
             stats.tx_dropped += 1;
         }
@@ -891,7 +893,11 @@ impl Node {
         } else {
             let cap = sw.query.records_per_frame();
             for rec in r.record_bytes() {
-                if self.sweep.as_ref().is_some_and(|sw| sw.count as usize >= cap) {
+                if self
+                    .sweep
+                    .as_ref()
+                    .is_some_and(|sw| sw.count as usize >= cap)
+                {
                     self.flush_batch(false);
                 }
                 if let Some(sw) = &mut self.sweep
@@ -1010,7 +1016,10 @@ mod tests {
             }
             assert!(n <= take && (at_delimiter || n == take.min(q.len() + n)));
         }
-        assert!(refused > 0 && popped > TX_CAPACITY, "{refused} refused, {popped} popped");
+        assert!(
+            refused > 0 && popped > TX_CAPACITY,
+            "{refused} refused, {popped} popped"
+        );
         while let Some(b) = expected.pop_front() {
             assert_eq!(q.pop(&mut out[..1], false), 1);
             assert_eq!(out[0], b);

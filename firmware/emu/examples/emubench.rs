@@ -20,11 +20,11 @@
 use std::time::Instant;
 
 use anyhow::{Context, bail};
+use meshtwin_firmware::Packet;
+use meshtwin_firmware::decode_frame;
 use meshtwin_firmware::host::RequesterConfig;
 use meshtwin_firmware::packet::ModuleKind;
 use meshtwin_firmware::packet::{Message, Query, sweep_flags};
-use meshtwin_firmware::Packet;
-use meshtwin_firmware::decode_frame;
 use meshtwin_fwemu::{EmuHost, Harness, ModuleSpec, WireFrame, locate, probe_counts, split_frames};
 use meshtwin_meshsim::topology::{ModuleSpec as SimModule, PortLink, module_id};
 use meshtwin_meshsim::{MeshSim, SimConfig, SimHost, Topology};

@@ -232,14 +232,16 @@ pub fn split_frames(trace: &[WireByte], byte_ns: u64) -> Vec<WireFrame> {
     let mut open: std::collections::BTreeMap<(usize, u8), WireFrame> = Default::default();
     let mut out = Vec::new();
     for b in trace {
-        let f = open.entry((b.from, b.from_port)).or_insert_with(|| WireFrame {
-            from: b.from,
-            from_port: b.from_port,
-            to: b.to,
-            first_start_ns: b.start_ns,
-            end_ns: 0,
-            bytes: Vec::new(),
-        });
+        let f = open
+            .entry((b.from, b.from_port))
+            .or_insert_with(|| WireFrame {
+                from: b.from,
+                from_port: b.from_port,
+                to: b.to,
+                first_start_ns: b.start_ns,
+                end_ns: 0,
+                bytes: Vec::new(),
+            });
         f.bytes.push(b.byte);
         if b.byte == 0
             && let Some(mut f) = open.remove(&(b.from, b.from_port))
@@ -436,7 +438,8 @@ impl Harness {
         windows: &[(u64, u64)],
     ) -> Result<Vec<(u32, u64)>, EmuError> {
         let w: Vec<[u64; 2]> = windows.iter().map(|&(a, b)| [a, b]).collect();
-        let v = self.call(json!({"op": "timeline", "module": module, "on": false, "windows": w}))?;
+        let v =
+            self.call(json!({"op": "timeline", "module": module, "on": false, "windows": w}))?;
         serde_json::from_value(v["samples"].clone())
             .map_err(|e| EmuError::Protocol(format!("timeline samples: {e}")))
     }

@@ -188,7 +188,13 @@ fn main() -> anyhow::Result<()> {
     // Sensing cadence does not change the traffic; a slower scan keeps the 1 000-module
     // simulation cheap.
     let rows = [
-        bench("wall 6x6 vertices", Topology::wall(), baud, processing_ns, 2_000)?,
+        bench(
+            "wall 6x6 vertices",
+            Topology::wall(),
+            baud,
+            processing_ns,
+            2_000,
+        )?,
         bench(
             "wall, interior relay",
             Topology {
