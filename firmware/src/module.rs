@@ -860,6 +860,13 @@ impl Node {
         else {
             return false;
         };
+        if self
+            .sweep
+            .as_ref()
+            .is_some_and(|sw| sw.count as usize >= query.records_per_frame())
+        {
+            self.flush_batch(false);
+        }
         let mut rec = [0u8; 64];
         let len = self.record(query, at).encode_into(&mut rec).unwrap_or(0);
         if let Some(sw) = &mut self.sweep {
@@ -954,16 +961,7 @@ impl Node {
     }
 
     fn finish_sweep(&mut self) {
-        if self.sweep.as_ref().is_some_and(|sw| sw.own_due) {
-            if self
-                .sweep
-                .as_ref()
-                .is_some_and(|sw| sw.count as usize >= sw.query.records_per_frame())
-            {
-                self.flush_batch(false);
-            }
-            self.add_own_record();
-        }
+        self.add_own_record();
         self.flush_batch(true);
         self.sweep = None;
     }
@@ -1025,5 +1023,93 @@ mod tests {
             assert_eq!(out[0], b);
         }
         assert!(q.is_empty());
+    }
+
+    #[test]
+    fn own_record_is_sent_after_a_full_batch_from_a_child() {
+        use crate::frame::{FrameDecoder, encode_frame};
+        let cfg = ModuleConfig {
+            id: 0x77,
+            kind: ModuleKind::Sensing,
+            bands: 0x0F,
+        };
+        let mut m = Module::new(cfg, None, 0);
+        for p in [0u8, 1] {
+            let h = encode_frame(&Packet::Hello(Hello {
+                id: 0x10 + p as u64,
+                port: 0,
+            }));
+            m.receive(p, &h, 0);
+        }
+        let mut sink = [0u8; 1024];
+        for p in 0..PORT_COUNT as u8 {
+            while m.pop_tx(p, &mut sink) != 0 {}
+        }
+        let req = Packet::SweepRequest(SweepRequest {
+            sweep: 9,
+            query: Query::Identity,
+            depth: 0,
+            budget_us: 100_000,
+            margin_us: 1_000,
+        });
+        m.receive(0, &encode_frame(&req), 10);
+        let cap = Query::Identity.records_per_frame();
+        let record = |i: usize| Record {
+            id: 0x1000 + i as u64,
+            data: RecordData::Identity(Identity {
+                kind: ModuleKind::Sensing,
+                firmware: [0, 1],
+                bands: 0x0F,
+                uptime_ms: 1,
+            }),
+        };
+        let reply = |flags, recs: &[Record]| {
+            encode_frame(&Packet::SweepReply(SweepReply {
+                sweep: 9,
+                query: Query::Identity,
+                flags,
+                records: heapless::Vec::from_slice(recs).unwrap(),
+            }))
+        };
+        // A full batch from the child before this module's first poll, then its last (empty).
+        let mut full: heapless::Vec<Record, MAX_RECORDS> = heapless::Vec::new();
+        for i in 0..cap {
+            full.push(record(i)).unwrap();
+        }
+        // Polls until idle, answering the scan's conversions (bounded: a loop is a failure).
+        let idle = |m: &mut Module, now| {
+            for _ in 0..1000 {
+                match m.poll(now) {
+                    None => return,
+                    Some(Action::SampleAdc) => m.adc_sample(0, 4095),
+                    Some(_) => {}
+                }
+            }
+            panic!("poll never went idle");
+        };
+        m.receive(1, &reply(0, &full), 20);
+        idle(&mut m, 30);
+        m.receive(1, &reply(sweep_flags::LAST, &[]), 40);
+        idle(&mut m, 50);
+        let mut d = FrameDecoder::new();
+        let mut ids: heapless::Vec<u64, 64> = heapless::Vec::new();
+        let mut last = false;
+        loop {
+            let n = m.pop_tx(0, &mut sink);
+            if n == 0 {
+                break;
+            }
+            for &b in &sink[..n] {
+                if let Some(Ok(Packet::SweepReply(r))) = d.push(b) {
+                    for rec in &r.records {
+                        ids.push(rec.id).unwrap();
+                    }
+                    last |= r.flags & sweep_flags::LAST != 0;
+                }
+            }
+        }
+        assert!(last);
+        assert_eq!(ids.len(), cap + 1);
+        assert!(ids.contains(&0x77));
     }
 }
