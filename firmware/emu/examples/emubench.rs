@@ -9,6 +9,10 @@
 //! cargo run --release -p meshtwin-fwemu --example emubench [-- [--profile] 2 4 8]
 //! ```
 //!
+//! Per-hop delays come from a byte trace of the links (the harness's `trace`) during the far
+//! read and one extra sweep: at each module between relay and target, from the end of the
+//! frame it received (the delimiter's stop bit) to the start of the first byte it sent on.
+//!
 //! `--profile` samples the program counter of module 1 during the sweeps of each chain and
 //! prints the functions where it spends its time (symbolised with `llvm-symbolizer` from the
 //! ELF's symbols, if that tool is on the path).
@@ -16,10 +20,12 @@
 use std::time::Instant;
 
 use anyhow::{Context, bail};
+use meshtwin_firmware::Packet;
+use meshtwin_firmware::decode_frame;
 use meshtwin_firmware::host::RequesterConfig;
 use meshtwin_firmware::packet::ModuleKind;
 use meshtwin_firmware::packet::{Message, Query, sweep_flags};
-use meshtwin_fwemu::{EmuHost, Harness, ModuleSpec, locate, probe_counts};
+use meshtwin_fwemu::{EmuHost, Harness, ModuleSpec, WireFrame, locate, probe_counts, split_frames};
 use meshtwin_meshsim::topology::{ModuleSpec as SimModule, PortLink, module_id};
 use meshtwin_meshsim::{MeshSim, SimConfig, SimHost, Topology};
 
@@ -138,9 +144,51 @@ fn main() -> anyhow::Result<()> {
             );
         }
         let far = vec![1u8; n - 1];
-        let (_, rtt) = host
-            .request(&far, Message::ReadLengths, 500_000)?
-            .context("farthest module did not answer")?;
+        // Per-hop delays: five traced far reads and sweeps (the delays depend on where in its
+        // main loop a module is when a frame ends); the first of them also profiled.
+        let timeline = profile && n > 2;
+        let mut routed = Delays::default();
+        let mut sweep = Delays::default();
+        let mut hop_samples = Vec::new();
+        let mut rtt = 0;
+        for round in 0..5 {
+            if timeline && round == 0 {
+                host.harness.timeline_start(1)?;
+            }
+            host.harness.trace(true)?;
+            let (_, t) = host
+                .request(&far, Message::ReadLengths, 500_000)?
+                .context("farthest module did not answer")?;
+            if round == 0 {
+                rtt = t;
+            }
+            let (bytes, byte_ns) = host.harness.trace(true)?;
+            let r = hop_delays(&split_frames(&bytes, byte_ns), n, Kind::Routed);
+            let s = host.sweep(Query::Lengths, 50_000, 2_000, 200_000)?;
+            if s.records.len() != n {
+                bail!("traced sweep incomplete: {} records", s.records.len());
+            }
+            let (bytes, byte_ns) = host.harness.trace(false)?;
+            let w = hop_delays(&split_frames(&bytes, byte_ns), n, Kind::Sweep);
+            if timeline && round == 0 {
+                let windows: Vec<(u64, u64)> = r
+                    .windows
+                    .iter()
+                    .chain(&w.windows)
+                    .filter(|w| w.0 == 1)
+                    .map(|w| (w.1, w.2))
+                    .collect();
+                hop_samples = host.harness.timeline_stop(1, &windows)?;
+            }
+            routed.extend(r);
+            sweep.extend(w);
+            host.harness.run(1_000, &[], false)?;
+        }
+        let all: Vec<f64> = [&routed.down, &routed.up, &sweep.down, &sweep.up]
+            .into_iter()
+            .flatten()
+            .copied()
+            .collect();
 
         let sweeps = 20;
         let sampled = profile && n > 1;
@@ -181,6 +229,22 @@ fn main() -> anyhow::Result<()> {
             stats.instructions as f64 / (stats.wall_ms.max(1) as f64 / 1e3) / 1e6,
             wall_s / emu_s,
         );
+        println!(
+            "    per hop (us, mean of 5 rounds over modules 1..{}): routed request forwarded {}, \
+             reply forwarded {}, target turnaround {}; sweep request forwarded {}, subtree reply \
+             sent on {} after the child's last reply ({} at the leaf after its request); \
+             all forwarding {} (min {}, max {})",
+            n - 1,
+            fmt_us(mean(&routed.down)),
+            fmt_us(mean(&routed.up)),
+            fmt_us(mean(&routed.turn)),
+            fmt_us(mean(&sweep.down)),
+            fmt_us(mean(&sweep.up)),
+            fmt_us(mean(&sweep.turn)),
+            fmt_us(mean(&all)),
+            fmt_us(all.iter().copied().reduce(f64::min)),
+            fmt_us(all.iter().copied().reduce(f64::max)),
+        );
         let (se, sr, ss) = simulated(n)?;
         println!(
             "{:>3} {:>9} {:>11.2} {:>12} {:>10.3} {:>12.0} {:>13.0}   (meshsim, same chain)",
@@ -193,7 +257,14 @@ fn main() -> anyhow::Result<()> {
             n as f64 * 1e3 / ss
         );
         if sampled {
-            print_profile(&tc.firmware, &samples);
+            print_profile(&tc.firmware, &samples, "during the sweeps");
+        }
+        if timeline {
+            print_profile(
+                &tc.firmware,
+                &hop_samples,
+                "from a frame's end to its forwarding's first byte (routed and sweep, both ways)",
+            );
         }
         if stats.overruns != 0 || stats.late != 0 {
             println!(
@@ -205,8 +276,94 @@ fn main() -> anyhow::Result<()> {
     Ok(())
 }
 
+#[derive(Clone, Copy, PartialEq, Eq)]
+enum Kind {
+    Routed,
+    Sweep,
+}
+
+/// Delays in microseconds: forwarding toward the target (`down`), forwarding toward the
+/// relay (`up`) and the far end's turnaround (`turn`), one per hop measured.
+#[derive(Default)]
+struct Delays {
+    down: Vec<f64>,
+    up: Vec<f64>,
+    turn: Vec<f64>,
+    /// (module, frame end ns, forwarding start ns) of every hop measured.
+    windows: Vec<(usize, u64, u64)>,
+}
+
+impl Delays {
+    fn extend(&mut self, o: Delays) {
+        self.down.extend(o.down);
+        self.up.extend(o.up);
+        self.turn.extend(o.turn);
+        self.windows.extend(o.windows);
+    }
+}
+
+fn fmt_us(v: Option<f64>) -> String {
+    v.map_or_else(|| "-".to_string(), |v| format!("{v:.1}"))
+}
+
+fn mean(v: &[f64]) -> Option<f64> {
+    (!v.is_empty()).then(|| v.iter().sum::<f64>() / v.len() as f64)
+}
+
+/// Per-hop delays of one routed exchange (request down the chain, reply back) or one sweep
+/// (request flooded down, the subtree's last reply going up) in a chain of `n` modules.
+fn hop_delays(frames: &[WireFrame], n: usize, kind: Kind) -> Delays {
+    // (down?, frame) of the kind asked for; down = request (away from the relay).
+    let wanted: Vec<(bool, &WireFrame)> = frames
+        .iter()
+        .filter_map(|f| {
+            let p = decode_frame(&f.bytes).ok()?;
+            let down = match (&p, kind) {
+                (Packet::Routed(r), Kind::Routed) => r.message.is_request(),
+                (Packet::SweepRequest(_), Kind::Sweep) => true,
+                (Packet::SweepReply(r), Kind::Sweep) if r.flags & sweep_flags::LAST != 0 => false,
+                _ => return None,
+            };
+            Some((down, f))
+        })
+        .collect();
+    let find = |down: bool, from: usize, to: usize| {
+        wanted
+            .iter()
+            .find(|(d, f)| *d == down && f.from == from && f.to == to)
+            .map(|(_, f)| *f)
+    };
+    let mut windows = Vec::new();
+    let mut gap = |a: Option<&WireFrame>, b: Option<&WireFrame>| match (a, b) {
+        (Some(a), Some(b)) if b.first_start_ns >= a.end_ns => {
+            windows.push((a.to, a.end_ns, b.first_start_ns));
+            Some((b.first_start_ns - a.end_ns) as f64 / 1e3)
+        }
+        _ => None,
+    };
+    let mut down = Vec::new();
+    let mut up = Vec::new();
+    for m in 1..n.saturating_sub(1) {
+        down.extend(gap(find(true, m - 1, m), find(true, m, m + 1)));
+        up.extend(gap(find(false, m + 1, m), find(false, m, m - 1)));
+    }
+    let turn: Vec<f64> = if n >= 2 {
+        gap(find(true, n - 2, n - 1), find(false, n - 1, n - 2))
+            .into_iter()
+            .collect()
+    } else {
+        Vec::new()
+    };
+    Delays {
+        down,
+        up,
+        turn,
+        windows,
+    }
+}
+
 /// Prints the share of samples per function (top 8), or per address without llvm-symbolizer.
-fn print_profile(elf: &std::path::Path, samples: &[(u32, u64)]) {
+fn print_profile(elf: &std::path::Path, samples: &[(u32, u64)], what: &str) {
     use std::io::Write;
     use std::process::{Command, Stdio};
     let total: u64 = samples.iter().map(|s| s.1).sum();
@@ -242,8 +399,8 @@ fn print_profile(elf: &std::path::Path, samples: &[(u32, u64)]) {
     }
     let mut v: Vec<_> = by.into_iter().collect();
     v.sort_by_key(|e| std::cmp::Reverse(e.1));
-    println!("    module 1 during the sweeps ({total} samples):");
-    for (name, k) in v.into_iter().take(8) {
+    println!("    module 1 {what} ({total} samples):");
+    for (name, k) in v.into_iter().take(12) {
         println!("    {:5.1} %  {name}", 100.0 * k as f64 / total as f64);
     }
 }
