@@ -187,21 +187,31 @@ fn main() -> anyhow::Result<()> {
     let started = std::time::Instant::now();
     // Sensing cadence does not change the traffic; a slower scan keeps the 1 000-module
     // simulation cheap.
+    let wall = Topology::paper_wall();
     let rows = [
         bench(
-            "wall 6x6 vertices",
-            Topology::wall(),
+            "the paper's wall",
+            Topology::paper_wall(),
             baud,
             processing_ns,
             2_000,
         )?,
         bench(
-            "wall, interior relay",
+            "the paper's wall, interior relay",
             Topology {
                 // Horizontal edge (3,2)-(3,3): four cabled ports.
-                relay: 3 * 5 + 2,
-                ..Topology::wall()
+                relay: wall
+                    .grid_module((3, 2), (3, 3))
+                    .expect("an interior module"),
+                ..wall.clone()
             },
+            baud,
+            processing_ns,
+            2_000,
+        )?,
+        bench(
+            "wall 6x6 vertices (full grid)",
+            Topology::wall(),
             baud,
             processing_ns,
             2_000,

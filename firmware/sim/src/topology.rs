@@ -141,6 +141,13 @@ impl Topology {
     /// below or to the right. The relay is the bottom-row horizontal edge nearest the middle
     /// (a perimeter module, as in the paper).
     pub fn quad_grid(rows: usize, cols: usize) -> Topology {
+        Self::quad_grid_where(rows, cols, |_| true)
+    }
+
+    /// [`Topology::quad_grid`] with only the edges `keep` accepts as T-Modules (the others
+    /// are rigid frame, not modules: their neighbours have no cable there). The relay is the
+    /// bottom-row horizontal edge nearest the middle when it is kept, else module 0.
+    pub fn quad_grid_where(rows: usize, cols: usize, keep: impl Fn(&GridEdge) -> bool) -> Topology {
         let mut edges = Vec::new();
         for r in 0..rows {
             for c in 0..cols.saturating_sub(1) {
@@ -158,6 +165,7 @@ impl Topology {
                 });
             }
         }
+        edges.retain(|e| keep(e));
         let index: std::collections::HashMap<GridEdge, usize> =
             edges.iter().enumerate().map(|(i, e)| (*e, i)).collect();
         let find = |a: (usize, usize), b: (usize, usize)| index.get(&GridEdge { a, b }).copied();
@@ -210,15 +218,39 @@ impl Topology {
             }
         }
         let relay = if rows > 1 && cols > 1 {
-            (rows - 1) * (cols - 1) + (cols - 1) / 2
+            let c = (cols - 1) / 2;
+            find((rows - 1, c), (rows - 1, c + 1)).unwrap_or(0)
         } else {
             0
         };
         Topology {
             modules,
-            relay: relay.min(edges.len().saturating_sub(1)),
+            relay,
             edges: Some(edges),
         }
+    }
+
+    /// The paper's wall as `meshtwin::generate::wall()` builds it: a 7 x 6 vertex grid framed
+    /// on the top and both sides, the frame rigid there (its edges are not modules), 54
+    /// T-Modules; the relay on the free bottom row.
+    pub fn paper_wall() -> Topology {
+        let (rows, cols) = (7, 6);
+        Self::quad_grid_where(rows, cols, |e| {
+            let horizontal = e.a.0 == e.b.0;
+            if horizontal {
+                e.a.0 != 0
+            } else {
+                e.a.1 != 0 && e.a.1 != cols - 1
+            }
+        })
+    }
+
+    /// The module of the grid edge from vertex `a` to vertex `b` (row, column), if it is one.
+    pub fn grid_module(&self, a: (usize, usize), b: (usize, usize)) -> Option<usize> {
+        self.edges
+            .as_ref()?
+            .iter()
+            .position(|e| *e == GridEdge { a, b })
     }
 
     /// The paper's wall: no rows x cols vertex grid has exactly 54 edges ((2r-1)(2c-1) = 109 is
@@ -269,6 +301,25 @@ mod tests {
         let e = w.edges.as_ref().unwrap()[w.relay];
         assert_eq!((e.a.0, e.b.0), (5, 5));
         assert_eq!(w.degree(w.relay), 2);
+    }
+
+    #[test]
+    fn the_paper_wall_has_54_modules_cabled_only_where_modules_meet() {
+        let w = Topology::paper_wall();
+        assert_eq!(w.modules.len(), 54);
+        w.validate().unwrap();
+        // The relay sits on the free bottom row, cabled only toward the face above.
+        let e = w.edges.as_ref().unwrap()[w.relay];
+        assert_eq!((e.a, e.b), ((6, 2), (6, 3)));
+        assert_eq!(w.degree(w.relay), 2);
+        // A horizontal module with one end on the rigid side: the side's edges are frame,
+        // so only the two ports at its inner end are cabled.
+        let m = w.grid_module((1, 0), (1, 1)).unwrap();
+        assert_eq!(w.degree(m), 2);
+        // An interior module has all four.
+        let m = w.grid_module((3, 2), (3, 3)).unwrap();
+        assert_eq!(w.degree(m), 4);
+        assert_eq!(w.grid_module((0, 0), (0, 1)), None);
     }
 
     #[test]
