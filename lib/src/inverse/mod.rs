@@ -237,19 +237,15 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
         // fit, so the readings are corrected by what the prediction reads against the aim.
         let aim = frame.clone();
         predictor.warm_start_from(&fit, Variant::Full);
-        let mut predicted = timed(&mut timing.predict, || {
-            predictor.solve(&frame, &options.reconstruct)
-        })?;
-        timing.predict.iterations += predicted.iterations;
-        let mut dev = timed(&mut timing.deviation, || deviation(&bvh, &predicted));
-        tracing::debug!(
-            iterations = predicted.iterations,
-            converged = predicted.converged,
-            rms = dev.rms,
-            max = dev.max,
-            seconds = started.elapsed().as_secs_f64(),
-            "inverse prediction"
-        );
+        let (mut predicted, mut dev) = predict(
+            &mut predictor,
+            &frame,
+            options,
+            &bvh,
+            &mut timing,
+            started,
+            "first",
+        )?;
         let round_start = best.as_ref().map_or(f64::INFINITY, |b| b.0);
         for c in 0..=options.corrections {
             if best.as_ref().is_none_or(|b| dev.rms < b.0) {
@@ -265,19 +261,15 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
             let (corrected, h, hd) = timed(&mut timing.measure, || {
                 measure(scene, &predicted).map(|got| clamp(scene, &correct(&frame, &aim, &got)))
             })?;
-            let next = timed(&mut timing.predict, || {
-                predictor.solve(&corrected, &options.reconstruct)
-            })?;
-            timing.predict.iterations += next.iterations;
-            let next_dev = timed(&mut timing.deviation, || deviation(&bvh, &next));
-            tracing::debug!(
-                iterations = next.iterations,
-                converged = next.converged,
-                rms = next_dev.rms,
-                max = next_dev.max,
-                seconds = started.elapsed().as_secs_f64(),
-                "inverse correction"
-            );
+            let (next, next_dev) = predict(
+                &mut predictor,
+                &corrected,
+                options,
+                &bvh,
+                &mut timing,
+                started,
+                "correction",
+            )?;
             let better = next_dev.rms < dev.rms * (1.0 - options.min_improvement);
             frame = corrected;
             hits = h;
@@ -586,6 +578,36 @@ fn fit_hook(
 }
 
 /// Runs `f`, adding one call and its wall time to `phase`.
+/// One prediction: `predictor`'s equilibrium of `frame` (warm from its last solve) and its
+/// deviation from the target, each timed into `timing` and logged as `kind` (the round's first
+/// prediction or a correction).
+#[allow(clippy::too_many_arguments)]
+fn predict(
+    predictor: &mut Reconstructor,
+    frame: &Frame,
+    options: &InverseOptions,
+    bvh: &Bvh,
+    timing: &mut Timing,
+    started: Instant,
+    kind: &'static str,
+) -> Result<(Geometry, Deviation)> {
+    let predicted = timed(&mut timing.predict, || {
+        predictor.solve(frame, &options.reconstruct)
+    })?;
+    timing.predict.iterations += predicted.iterations;
+    let dev = timed(&mut timing.deviation, || deviation(bvh, &predicted));
+    tracing::debug!(
+        kind,
+        iterations = predicted.iterations,
+        converged = predicted.converged,
+        rms = dev.rms,
+        max = dev.max,
+        seconds = started.elapsed().as_secs_f64(),
+        "inverse prediction"
+    );
+    Ok((predicted, dev))
+}
+
 fn timed<T>(phase: &mut PhaseTiming, f: impl FnOnce() -> T) -> T {
     let started = Instant::now();
     let out = f();
