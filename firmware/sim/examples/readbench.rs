@@ -189,13 +189,7 @@ fn main() -> anyhow::Result<()> {
     // simulation cheap.
     let wall = Topology::paper_wall();
     let rows = [
-        bench(
-            "the paper's wall",
-            Topology::paper_wall(),
-            baud,
-            processing_ns,
-            2_000,
-        )?,
+        bench("the paper's wall", wall.clone(), baud, processing_ns, 2_000)?,
         bench(
             "the paper's wall, interior relay",
             Topology {
