@@ -15,7 +15,7 @@
 //! - the coarse and full pipelines from the scene's start, for exact, 2 mm and oracle
 //!   readings: RMS and largest error over the free vertices (`VERT=1`: per vertex,
 //!   `TERMS=1`: residuals per term, `MAXIT=N`: the iteration budget, `SEG=N`: only the full
-//!   pipeline with N pieces per span).
+//!   pipeline with N pieces per span; `RUST_LOG=meshtwin=trace`: the solvers' steps on stderr).
 //!
 //! `cargo run --release -p meshtwin-bench --example model_diag -- wall net4`
 use std::path::PathBuf;
@@ -98,6 +98,12 @@ fn turn(e1: V3, e2: V3, m: V3) -> f64 {
 }
 
 fn main() {
+    if std::env::var("RUST_LOG").is_ok() {
+        tracing_subscriber::fmt()
+            .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+            .with_writer(std::io::stderr)
+            .init();
+    }
     let args: Vec<String> = std::env::args().skip(1).collect();
     for arg in &args {
         let mut sc = scenario(arg);

@@ -34,6 +34,15 @@ type Members = Vec<Vec<[f64; 3]>>;
 const MISSING_WEIGHT: f64 = 1e-3;
 /// Stiffness factor of the rigid segments (cylinder radius, guide) over the free spans.
 const RIGID_FACTOR: f64 = 10.0;
+/// Weight of a line's in-surface turn at a vertex in the coarse pass, relative to its bias
+/// row. Zero (free, as an axle lets it be) leaves the coarse pass a near-free mode once its
+/// frames follow the vertices: turning the other line about this one tilts the vertex normal
+/// and makes the in-plane angle whatever the bias asks (the exact-reading saddle drifted 21 mm
+/// in 200 iterations, an out-of-reach dome's cold pass chose another branch). At 0.1 the
+/// coarse passes of every bench scenario converge in 2 to 4 iterations, 1 to 5 mm closer to
+/// the rods, and the full pipeline lands on the same equilibria (`docs/bench.md`, "Frames").
+const LATERAL_BIAS: f64 = 0.1;
+
 /// Weight of the coarse bias rows relative to the chord rows (angles scaled by the chord).
 const BIAS_FACTOR: f64 = 1.0;
 /// How much stiffer than bending (at the scale of a member's pieces) a length row may be before
@@ -433,6 +442,8 @@ impl Reconstructor {
     ) -> (Problem, Outcome) {
         let p = &self.scene.module;
         let mut prob = self.base_problem(start);
+        // The frames are functions of the particles inside the rows (`solve/frames.rs`).
+        prob.differentiate_frames = true;
         let length = prob.term("length");
         let has_normals = self.start_normals.iter().any(|n| n.is_some());
         // Per member: (turn at start, turn at end, chord, chord weight, bend sensed).
@@ -457,7 +468,7 @@ impl Reconstructor {
             ends.push((-gamma, gamma - heading(&pts), chord, w, s.turning.is_some()));
         }
         // Curvature bias: along each line of members through a vertex (two of its edges that
-        // share no face), the chord polyline turns, about the frozen normal's axis, by the sum
+        // share no face), the chord polyline turns, about the vertex normal's axis, by the sum
         // of the two members' end turns. Unlike a row per member end against its vertex plane,
         // a turn at the vertex moves the vertex itself, so it acts from a flat start.
         if has_normals && ends.iter().any(|e| e.4) {
@@ -499,8 +510,10 @@ impl Reconstructor {
                             vertices: [v, v],
                         });
                         let row = prob.add_row(bias, w, &[a, v, b]);
-                        // The in-surface turn at a vertex is free (the cylinder is an axle).
-                        prob.add_row(bias, 0.0, &[a, v, b]);
+                        // The line's in-surface turn at the vertex, held weakly: the cylinder is
+                        // an axle, but with frames that follow the vertices a free in-surface
+                        // turn lets the surface tilt a normal instead of bending the line.
+                        prob.add_row(bias, LATERAL_BIAS * w, &[a, v, b]);
                         prob.goals.push(Goal::Bend {
                             row,
                             rest: end1 + start2,
@@ -611,6 +624,7 @@ impl Reconstructor {
         let p = self.scene.module.clone();
         let topo = self.scene.topology().clone();
         let mut prob = self.base_problem(vertices);
+        prob.differentiate_frames = true;
         let length = prob.term("length");
         let mut attach: Vec<Vec<usize>> = vec![Vec::new(); vertices.len()];
         for (e, edge) in topo.edges().iter().enumerate() {

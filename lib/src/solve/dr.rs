@@ -23,7 +23,7 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
     let mut velocity = vec![0.0; n];
     let mut omega: f64 = 1.0;
     let mut iterations = 0;
-    p.refresh();
+    p.refresh_frozen();
     p.evaluate(true);
     let mut energy = p.energy();
     // The particle-wise move: cheap to evaluate, and checked by the full certificate only
@@ -44,7 +44,7 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
         }
         let saved = p.x.clone();
         apply(p, &velocity, 1.0);
-        p.refresh();
+        p.refresh_frozen();
         p.evaluate(true);
         let trial = p.energy();
         if !trial.is_finite() || trial > energy * (1.0 + 1e-12) + 1e-300 {
@@ -52,7 +52,7 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
             p.x = saved;
             velocity.iter_mut().for_each(|v| *v = 0.0);
             omega = (omega * 0.5).max(1e-3);
-            p.refresh();
+            p.refresh_frozen();
             p.evaluate(true);
         } else {
             energy = trial;

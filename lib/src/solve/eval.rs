@@ -2,6 +2,8 @@
 
 use nalgebra::{Matrix3, Vector3};
 
+use super::frames::{FrameJacobian, FrameLinks};
+
 type V3 = Vector3<f64>;
 
 /// A goal: one or more residual rows of one kind. Particles of each row are listed in
@@ -17,7 +19,8 @@ pub(crate) enum Goal {
     },
     /// In-plane and lateral turning at a joint (particles prev, mid, next): row `row` is the
     /// signed in-plane angle minus `rest`, row `row + 1` the lateral angle. The axes come from
-    /// the member's frozen bending-plane normal.
+    /// the member's bending-plane normal (`frames.rs`); once frames are linked, the rows also
+    /// hold the particles that normal is made of, after these three.
     Bend {
         /// The in-plane row; the lateral row follows it.
         row: usize,
@@ -33,7 +36,7 @@ pub(crate) enum Goal {
         row: usize,
         /// Number of points (and rows).
         count: usize,
-        /// The vertex, whose frozen normal orients the fit.
+        /// The vertex, whose normal orients the fitted plane (its sign only).
         vertex: usize,
     },
     /// An anchored vertex's cylinder keeps its orientation: the attachment point (second
@@ -46,7 +49,7 @@ pub(crate) enum Goal {
     },
 }
 
-/// A member's particles and end vertices, for its frozen bending-plane normal.
+/// A member's particles and end vertices, for its bending-plane normal.
 #[derive(Clone, Debug)]
 pub(crate) struct MemberFrame {
     /// The particles of the polyline, first vertex to second.
@@ -55,7 +58,7 @@ pub(crate) struct MemberFrame {
     pub vertices: [usize; 2],
 }
 
-/// A problem: particles, goals, rows, and the frozen frames the goals refer to.
+/// A problem: particles, goals, rows, and the frames the goals refer to.
 #[derive(Clone, Debug, Default)]
 pub(crate) struct Problem {
     /// Particle positions.
@@ -99,12 +102,22 @@ pub(crate) struct Problem {
     pub vertex_faces: Vec<Vec<usize>>,
     /// Number of vertices (vertex v is particle v).
     pub vertex_count: usize,
-    /// Frozen vertex normals (unit, or zero when unknown).
+    /// Vertex normals at the last evaluation (unit, or zero when unknown).
     pub vertex_normal: Vec<[f64; 3]>,
-    /// Frozen bending-plane normal of each member (unit).
+    /// Bending-plane normal of each member at the last evaluation (unit).
     pub member_normal: Vec<[f64; 3]>,
-    /// Frozen lateral bending axis of each member (chord direction x plane normal).
+    /// Lateral bending axis of each member (chord direction x plane normal).
     pub member_lateral: Vec<[f64; 3]>,
+    /// How the frames depend on the particles, once [`Problem::link_frames`] has run: until
+    /// then the bend rows see their frames as frozen.
+    pub links: Option<FrameLinks>,
+    /// The frames' derivatives at the last evaluation with Jacobian.
+    pub frame_jacobian: FrameJacobian,
+    /// Whether the bend rows' frames are functions of the particles inside the rows
+    /// ([`Problem::link_frames`] at the solve's start; `frames.rs`), or frozen during each
+    /// step and refreshed after it.
+    pub differentiate_frames: bool,
+
     /// Second-order (geometric stiffness) terms of the distance rows at the last evaluation
     /// with Jacobian: `(row, w r / |d|, u)`, adding `w r / |d| (I - u u^T)` to the Hessian.
     /// A spring's tension or compression is the constraint force of the near-inextensible
@@ -184,94 +197,14 @@ impl Problem {
             .sum()
     }
 
-    /// Recomputes the frozen frames (vertex normals, bending-plane normals) at the current
-    /// positions. A frame that cannot be computed keeps its previous value.
-    pub fn refresh(&mut self) {
-        if self.vertex_normal.len() != self.vertex_count {
-            self.vertex_normal = vec![[0.0; 3]; self.vertex_count];
-        }
-        for v in 0..self.vertex_count {
-            let mut n = V3::zeros();
-            for &f in &self.vertex_faces[v] {
-                let q = self.faces[f];
-                let d1 = v3(self.x[q[2]]) - v3(self.x[q[0]]);
-                let d2 = v3(self.x[q[3]]) - v3(self.x[q[1]]);
-                let c = d1.cross(&d2);
-                let len = c.norm();
-                if len > 0.0 {
-                    n += c / len;
-                }
-            }
-            let len = n.norm();
-            if len > 1e-9 {
-                self.vertex_normal[v] = arr(n / len);
-            }
-        }
-        if self.member_normal.len() != self.members.len() {
-            self.member_normal = vec![[0.0; 3]; self.members.len()];
-            self.member_lateral = vec![[0.0; 3]; self.members.len()];
-        }
-        for (m, frame) in self.members.iter().enumerate() {
-            let first = v3(self.x[*frame.particles.first().unwrap_or(&0)]);
-            let last = v3(self.x[*frame.particles.last().unwrap_or(&0)]);
-            let chord = last - first;
-            let n = v3(self.vertex_normal[frame.vertices[0]])
-                + v3(self.vertex_normal[frame.vertices[1]]);
-            let prev = v3(self.member_normal[m]);
-            // m = n x chord: a bulge toward the normal gives a positive in-plane angle.
-            let mut axis = n.cross(&chord);
-            if axis.norm() < 1e-9 * chord.norm().max(1e-12) || n.norm() < 1e-9 {
-                axis = self.fitted_member_normal(frame, chord, prev);
-            }
-            let len = axis.norm();
-            if len > 0.0 && len.is_finite() {
-                self.member_normal[m] = arr(axis / len);
-            }
-            let lateral = chord.normalize().cross(&v3(self.member_normal[m]));
-            if lateral.iter().all(|c| c.is_finite()) {
-                self.member_lateral[m] = arr(lateral);
-            }
-        }
-    }
-
-    /// Bending-plane normal of a member without vertex normals: the normal of the
-    /// least-squares plane through its points that is perpendicular to the chord, oriented like
-    /// the previous one; for a straight member, the previous normal made perpendicular to the
-    /// chord, or any perpendicular.
-    fn fitted_member_normal(&self, frame: &MemberFrame, chord: V3, prev: V3) -> V3 {
-        let t = chord.normalize();
-        if !t.iter().all(|c| c.is_finite()) {
-            return prev;
-        }
-        let first = v3(self.x[frame.particles[0]]);
-        // Largest offset from the chord line gives the bending direction y; m = y x t.
-        let mut best = V3::zeros();
-        for &p in &frame.particles {
-            let d = v3(self.x[p]) - first;
-            let off = d - t * d.dot(&t);
-            if off.norm() > best.norm() {
-                best = off;
-            }
-        }
-        let mut axis = if best.norm() > 1e-9 * chord.norm() {
-            best.cross(&t)
-        } else {
-            let p = prev - t * prev.dot(&t);
-            if p.norm() > 1e-6 {
-                p
-            } else {
-                let helper = if t.x.abs() < 0.9 { V3::x() } else { V3::y() };
-                t.cross(&helper)
-            }
-        };
-        if axis.dot(&prev) < 0.0 {
-            axis = -axis;
-        }
-        axis
-    }
-
     /// Evaluates every row's residual and, with `jacobian`, its gradients.
+    /// A linked problem's frames are recomputed at the current positions first (with their
+    /// derivatives when `jacobian`), so its residuals are one function of the particles;
+    /// otherwise the frames are the last refreshed ones.
     pub fn evaluate(&mut self, jacobian: bool) {
+        if self.links.is_some() {
+            self.frames(jacobian);
+        }
         let rows = self.rows();
         self.r.resize(rows, 0.0);
         if jacobian {
@@ -348,6 +281,11 @@ impl Problem {
             let s = axis.dot(&cross);
             let denom = s * s + cdot * cdot;
             let ro = self.row_offset[row + k];
+            let end = self.row_offset[row + k + 1];
+            if jacobian {
+                // The frame's particles after the joint's three.
+                self.jac[ro + 3..end].fill([0.0; 3]);
+            }
             if denom < 1e-30 {
                 self.r[row + k] = 0.0;
                 if jacobian {
@@ -367,6 +305,7 @@ impl Problem {
                 self.jac[ro] = arr(-g1);
                 self.jac[ro + 1] = arr(g1 - g2);
                 self.jac[ro + 2] = arr(g2);
+                self.add_frame_gradient(row, member, k == 1, cdot / denom, cross);
             }
         }
     }
@@ -505,6 +444,10 @@ mod tests {
             normal: [0.0, 0.6, 0.8],
         });
         p.refresh();
+        p.link_frames();
+        // The member's frame is made of its ends and the face around vertex 0: its bend rows
+        // now hold particles 0 and 4 too.
+        assert_eq!(p.particles_of(r1), &[1, 2, 3, 0, 4]);
         p.evaluate(true);
         let base_r = p.r.clone();
         let jac = p.jac.clone();

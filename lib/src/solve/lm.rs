@@ -1,6 +1,7 @@
 //! Levenberg-Marquardt on the sparse normal equations (the fast solver).
 //!
-//! Each iteration refreshes the frozen frames, evaluates residuals and Jacobian, assembles
+//! Each iteration evaluates residuals and Jacobian (refreshing frozen frames after each
+//! accepted step; linked frames follow every evaluation), assembles
 //! `J^T W J` into the fixed pattern, and solves the damped system with the cached symbolic
 //! Cholesky. The damping follows Nielsen's rule: it shrinks after good steps and grows
 //! (doubling its growth) after rejected ones.
@@ -19,7 +20,7 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
     let mut lambda = 1e-6;
     let mut nu = 2.0;
     let mut iterations = 0;
-    p.refresh();
+    p.refresh_frozen();
     p.evaluate(true);
     let mut energy = p.energy();
     // Whether `normal` holds the assembly at the current point (a rejected step restores the
@@ -126,11 +127,12 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
             lambda *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
             lambda = lambda.max(1e-12);
             nu = 2.0;
-            p.refresh();
+            // Frozen frames are refreshed here and define the next iteration's objective; a
+            // linked problem's last evaluation may be at a rejected correction.
+            p.refresh_frozen();
             p.evaluate(true);
             evaluated = true;
             assembled = false;
-            // The refreshed frames define the next iteration's objective.
             energy = p.energy();
             // Undamped enough and tiny: the next, undamped, solve is the certificate.
             if step_norm < limits.tolerance && lambda < 1e-3 {

@@ -19,6 +19,7 @@
 mod dr;
 mod eval;
 pub mod export;
+mod frames;
 mod lm;
 mod normal;
 
@@ -86,6 +87,9 @@ impl Solver {
         limits: Limits,
     ) -> Outcome {
         let started = Instant::now();
+        if problem.differentiate_frames {
+            problem.link_frames();
+        }
         let outcome = augmented_lagrangian(self, problem, normal, limits);
         tracing::debug!(
             solver = ?self,
@@ -253,7 +257,7 @@ fn augmented_lagrangian(
 /// The certificate at the current point: the largest Gauss-Newton step (metres) and the
 /// energy. Infinite when the normal equations cannot be factored.
 pub(crate) fn certify(problem: &mut Problem, normal: &mut NormalEquations) -> (f64, f64) {
-    problem.refresh();
+    problem.refresh_frozen();
     problem.evaluate(true);
     let energy = problem.energy();
     // The full Hessian is singular along exact zero-energy modes (a pinned member turning
