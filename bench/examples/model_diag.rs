@@ -18,6 +18,8 @@
 //!   pipeline with N pieces per span; `RUST_LOG=meshtwin=trace`: the solvers' steps on stderr).
 //!
 //! `cargo run --release -p meshtwin-bench --example model_diag -- wall net4`
+mod common;
+
 use std::path::PathBuf;
 
 use meshtwin::generate::{Grid, Sides};
@@ -98,12 +100,7 @@ fn turn(e1: V3, e2: V3, m: V3) -> f64 {
 }
 
 fn main() {
-    if std::env::var("RUST_LOG").is_ok() {
-        tracing_subscriber::fmt()
-            .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
-            .with_writer(std::io::stderr)
-            .init();
-    }
+    common::trace_from_env();
     let args: Vec<String> = std::env::args().skip(1).collect();
     for arg in &args {
         let mut sc = scenario(arg);

@@ -22,6 +22,8 @@
 //! `RUNS=full-cold,coarse-warm` keeps only those runs; `TOL=M` sets the solver's tolerance
 //! (metres; default the library's).
 
+mod common;
+
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -102,12 +104,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 }
 
 fn main() {
-    if std::env::var("RUST_LOG").is_ok() {
-        tracing_subscriber::fmt()
-            .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
-            .with_writer(std::io::stderr)
-            .init();
-    }
+    common::trace_from_env();
     let names: Vec<String> = std::env::args().skip(1).collect();
     let names = if names.is_empty() {
         vec!["wall".to_string()]
