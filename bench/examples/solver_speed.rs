@@ -19,7 +19,8 @@
 //! vertices of every run are written to DIR; with `REF=DIR` the largest distance of each
 //! run's vertices from the saved ones is printed (the "moved" column: did a change of the
 //! solver move the converged geometry?). `REPEAT_S=S` changes the time spent per run;
-//! `RUNS=full-cold,coarse-warm` keeps only those runs; `TOL=M` sets the solver's tolerance
+//! `RUNS=full-cold,coarse-warm` keeps only those runs; `FRAMES=frozen` freezes the bend rows'
+//! frames during each step (`meshtwin::Frames`); `TOL=M` sets the solver's tolerance
 //! (metres; default the library's).
 
 mod common;
@@ -28,7 +29,7 @@ use std::path::PathBuf;
 use std::time::Instant;
 
 use meshtwin::measure::{displaced, measure};
-use meshtwin::{Frame, Geometry, Options, Reconstructor, Variant};
+use meshtwin::{Frame, Frames, Geometry, Options, Reconstructor, Variant};
 use meshtwin_bench::Scenario;
 use meshtwin_bench::run::vertex_error;
 use meshtwin_truth::PhysicsOptions;
@@ -121,6 +122,10 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(Options::default().tolerance);
+    let frames = match std::env::var("FRAMES").as_deref() {
+        Ok("frozen") => Frames::Frozen,
+        _ => Frames::Linked,
+    };
     println!(
         "| scenario | modules | truth | variant | start | iterations | converged | ms | CPU ms | RMS mm | max mm | energy J | moved mm |"
     );
@@ -135,6 +140,7 @@ fn main() {
             let options = Options {
                 variant,
                 tolerance,
+                frames,
                 ..Options::default()
             };
             for warm in [false, true] {

@@ -35,7 +35,7 @@ const MISSING_WEIGHT: f64 = 1e-3;
 /// Stiffness factor of the rigid segments (cylinder radius, guide) over the free spans.
 const RIGID_FACTOR: f64 = 10.0;
 /// Weight of a line's in-surface turn at a vertex in the coarse pass, relative to its bias
-/// row. Zero (free, as an axle lets it be) leaves the coarse pass a near-free mode once its
+/// row, with linked frames (frozen ones keep it free). Zero (free, as an axle lets it be) leaves the coarse pass a near-free mode once its
 /// frames follow the vertices: turning the other line about this one tilts the vertex normal
 /// and makes the in-plane angle whatever the bias asks (the exact-reading saddle drifted 21 mm
 /// in 200 iterations, an out-of-reach dome's cold pass chose another branch). At 0.1 the
@@ -61,6 +61,22 @@ pub enum Variant {
     Full,
 }
 
+/// How the frames of the bend rows (vertex normals, bending-plane normals) follow the
+/// particles during a solve.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Frames {
+    /// Computed from the particles at every evaluation, their derivatives in the rows: one
+    /// energy, minimised; right where the mesh turns fast (the cylinder). Each iteration
+    /// costs 2.4x to 3.5x what a frozen one does (`docs/bench.md`, "Frames inside the rows").
+    #[default]
+    Linked,
+    /// Frozen during each step and refreshed after it (the solver until issue 3): the
+    /// cheaper iteration, for scenes that stay near flat (on the wall-based forms it lands
+    /// within 0.04 mm of the linked answer); where frames turn fast the objective moves under
+    /// the solver (the cylinder ends a metre off, not converged).
+    Frozen,
+}
+
 /// Options of a reconstruction.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Options {
@@ -72,6 +88,8 @@ pub struct Options {
     pub max_iterations: usize,
     /// Which passes run.
     pub variant: Variant,
+    /// How the bend rows' frames follow the particles.
+    pub frames: Frames,
 }
 
 impl Default for Options {
@@ -81,6 +99,7 @@ impl Default for Options {
             tolerance: 1e-6,
             max_iterations: 200,
             variant: Variant::Full,
+            frames: Frames::Linked,
         }
     }
 }
@@ -442,8 +461,10 @@ impl Reconstructor {
     ) -> (Problem, Outcome) {
         let p = &self.scene.module;
         let mut prob = self.base_problem(start);
-        // The frames are functions of the particles inside the rows (`solve/frames.rs`).
-        prob.differentiate_frames = true;
+        // The frames are functions of the particles inside the rows (`solve/frames.rs`),
+        // unless frozen frames were asked for.
+        let linked = options.frames == Frames::Linked;
+        prob.differentiate_frames = linked;
         let length = prob.term("length");
         let has_normals = self.start_normals.iter().any(|n| n.is_some());
         // Per member: (turn at start, turn at end, chord, chord weight, bend sensed).
@@ -513,7 +534,8 @@ impl Reconstructor {
                         // The line's in-surface turn at the vertex, held weakly: the cylinder is
                         // an axle, but with frames that follow the vertices a free in-surface
                         // turn lets the surface tilt a normal instead of bending the line.
-                        prob.add_row(bias, LATERAL_BIAS * w, &[a, v, b]);
+                        let lateral = if linked { LATERAL_BIAS * w } else { 0.0 };
+                        prob.add_row(bias, lateral, &[a, v, b]);
                         prob.goals.push(Goal::Bend {
                             row,
                             rest: end1 + start2,
@@ -624,7 +646,7 @@ impl Reconstructor {
         let p = self.scene.module.clone();
         let topo = self.scene.topology().clone();
         let mut prob = self.base_problem(vertices);
-        prob.differentiate_frames = true;
+        prob.differentiate_frames = options.frames == Frames::Linked;
         let length = prob.term("length");
         let mut attach: Vec<Vec<usize>> = vec![Vec::new(); vertices.len()];
         for (e, edge) in topo.edges().iter().enumerate() {

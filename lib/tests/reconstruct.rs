@@ -8,8 +8,8 @@
 use meshtwin::generate::{Grid, Sides, wall};
 use meshtwin::measure::{displaced, measure};
 use meshtwin::{
-    Frame, Geometry, Options, Prior, Reading, Reconstructor, Scene, Sensors, Solver, Variant,
-    reconstruct,
+    Frame, Frames, Geometry, Options, Prior, Reading, Reconstructor, Scene, Sensors, Solver,
+    Variant, reconstruct,
 };
 
 /// A frame giving every member the length `length(edge)`, straight (outer bands only when the
@@ -230,6 +230,38 @@ fn both_solvers_reach_the_same_equilibrium() {
         max_distance(&start, &shape)
     );
     assert!(dr.iterations > fast.iterations);
+}
+
+#[test]
+fn frozen_frames_land_near_the_linked_equilibrium_on_a_gentle_net() {
+    // A gently sculpted net, read with both bands: the frozen frames' fixed point is close to
+    // the linked frames' minimum there, and the linked answer has the lower energy (it is the
+    // minimum of the energy both evaluate at their own end).
+    let grid = Grid::new(4, 4, 0.3, Sides::ALL);
+    let (_, shape) = sculpt(&grid, Prior::Outward, |_, e| 0.31 + 0.01 * (e % 3) as f64);
+    let mut inner_grid = grid.clone();
+    inner_grid.sensors = Sensors::OuterInner;
+    let scene = inner_grid.build().unwrap();
+    let frame = measure(&scene, &shape).unwrap();
+    let solve =
+        |frames: Frames| reconstruct(&scene, &frame, &Options { frames, ..tight() }).unwrap();
+    let linked = solve(Frames::Linked);
+    let frozen = solve(Frames::Frozen);
+    assert!(
+        linked.converged && frozen.converged,
+        "{:?} {:?}",
+        linked.warnings,
+        frozen.warnings
+    );
+    let d = max_distance(&linked, &frozen);
+    assert!(d < 1e-3, "frozen and linked frames differ by {d} m");
+    let energy = |g: &Geometry| g.residuals.terms.values().map(|t| t.energy).sum::<f64>();
+    assert!(
+        energy(&linked) <= energy(&frozen) * (1.0 + 1e-9),
+        "linked {} J, frozen {} J",
+        energy(&linked),
+        energy(&frozen)
+    );
 }
 
 #[test]

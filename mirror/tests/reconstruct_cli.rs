@@ -39,6 +39,50 @@ fn reconstructs_the_shipped_wall_example() {
     assert!(reach > 0.05, "largest offset {reach}");
 }
 
+#[test]
+fn frozen_frames_reconstruct_the_wall_example_to_the_same_shape() {
+    let dir = tempfile::tempdir().unwrap();
+    let solve = |frames: &str| {
+        let out = dir.path().join(format!("{frames}.geometry.json"));
+        let o = meshtwin()
+            .args(["reconstruct", "--frames", frames, "--scene"])
+            .arg(scenes().join("wall.scene.json"))
+            .arg("--frame")
+            .arg(scenes().join("wall-bulge.frame.json"))
+            .arg("--out")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        meshtwin::Geometry::read(std::fs::File::open(&out).unwrap()).unwrap()
+    };
+    let (linked, frozen) = (solve("linked"), solve("frozen"));
+    assert!(linked.converged && frozen.converged);
+    let apart = linked
+        .vertices
+        .iter()
+        .zip(&frozen.vertices)
+        .map(|(p, q)| (0..3).map(|c| (p[c] - q[c]).powi(2)).sum::<f64>().sqrt())
+        .fold(0.0, f64::max);
+    assert!(apart < 1e-3, "linked and frozen {apart} m apart");
+    // A value the option does not have is refused, naming it.
+    let o = meshtwin()
+        .args([
+            "reconstruct",
+            "--frames",
+            "loose",
+            "--scene",
+            "s",
+            "--frame",
+            "f",
+        ])
+        .args(["--out", "g"])
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("--frames"));
+}
+
 /// Runs reconstruct with the given scene and frame texts; returns (success, stderr, whether an
 /// output file exists).
 fn run(scene: &str, frame: &str) -> (bool, String, bool) {

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
-use meshtwin::{Options, Solver, Variant, reconstruct};
+use meshtwin::{Frames, Options, Solver, Variant, reconstruct};
 
 use super::atomic::write_atomic;
 use super::io::{read_frame, read_scene};
@@ -51,6 +51,29 @@ pub struct ReconstructArgs {
     /// Which passes run.
     #[arg(long, value_enum, default_value = "full")]
     pub variant: VariantArg,
+    /// How the bend rows' frames follow the particles: `linked` (inside the rows; right where
+    /// the mesh turns fast) or `frozen` (refreshed between steps; each iteration 2.4x to 3.5x
+    /// cheaper, for near-flat scenes).
+    #[arg(long, value_enum, default_value = "linked")]
+    pub frames: FramesArg,
+}
+
+/// How the bend rows' frames follow the particles (`meshtwin::Frames`).
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum FramesArg {
+    /// Computed from the particles at every evaluation, their derivatives in the rows.
+    Linked,
+    /// Frozen during each step, refreshed after it.
+    Frozen,
+}
+
+impl From<FramesArg> for Frames {
+    fn from(f: FramesArg) -> Self {
+        match f {
+            FramesArg::Linked => Frames::Linked,
+            FramesArg::Frozen => Frames::Frozen,
+        }
+    }
 }
 
 /// Runs the subcommand: prints a one-line summary to stderr, writes the geometry.
@@ -76,6 +99,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         VariantArg::Coarse => Variant::Coarse,
         VariantArg::Full => Variant::Full,
     };
+    options.frames = args.frames.into();
     let geometry = reconstruct(&scene, &frame, &options)
         .with_context(|| format!("reconstructing {}", args.frame.display()))?;
     write_atomic(&args.out, |w| {

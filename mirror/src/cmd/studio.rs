@@ -79,6 +79,9 @@ pub struct MirrorArgs {
     /// solve is slower than their frames come).
     #[arg(long)]
     pub latest_only: bool,
+    /// How the bend rows' frames follow the particles (see `meshtwin reconstruct --frames`).
+    #[arg(long, value_enum, default_value = "linked")]
+    pub frames: super::reconstruct::FramesArg,
     /// The network.
     #[command(flatten)]
     pub net: NetArgs,
@@ -151,7 +154,10 @@ pub fn run(args: &StudioArgs) -> Result<()> {
             let config = MirrorConfig {
                 source: StudioKey::new(&a.from, &a.mesh)?,
                 own: StudioKey::new(&a.name, &a.mesh)?,
-                options: Options::for_solver(Solver::Fast),
+                options: Options {
+                    frames: a.frames.into(),
+                    ..Options::for_solver(Solver::Fast)
+                },
                 join_timeout: Duration::from_secs_f64(a.join_timeout.clamp(0.1, 86_400.0)),
                 latest_only: a.latest_only,
             };
