@@ -49,6 +49,18 @@ fn sculpt(grid: &Grid, prior: Prior, length: impl Fn(&Scene, usize) -> f64) -> (
     (scene, geometry)
 }
 
+/// A 4 x 4 net framed on all sides, gently sculpted by lengthening members, read with both
+/// bands: (scene, sculpted shape, its readings).
+fn gentle_net() -> (Scene, Geometry, Frame) {
+    let grid = Grid::new(4, 4, 0.3, Sides::ALL);
+    let (_, shape) = sculpt(&grid, Prior::Outward, |_, e| 0.31 + 0.01 * (e % 3) as f64);
+    let mut inner_grid = grid.clone();
+    inner_grid.sensors = Sensors::OuterInner;
+    let scene = inner_grid.build().unwrap();
+    let frame = measure(&scene, &shape).unwrap();
+    (scene, shape, frame)
+}
+
 fn max_distance(a: &Geometry, b: &Geometry) -> f64 {
     a.vertices
         .iter()
@@ -179,12 +191,7 @@ fn the_band_differential_chooses_the_bistable_side() {
 
 #[test]
 fn both_solvers_reach_the_same_equilibrium() {
-    let grid = Grid::new(4, 4, 0.3, Sides::ALL);
-    let (_, shape) = sculpt(&grid, Prior::Outward, |_, e| 0.31 + 0.01 * (e % 3) as f64);
-    let mut inner_grid = grid.clone();
-    inner_grid.sensors = Sensors::OuterInner;
-    let scene = inner_grid.build().unwrap();
-    let frame = measure(&scene, &shape).unwrap();
+    let (scene, shape, frame) = gentle_net();
     // The same start for both: the coarse pass's geometry; then each solver refines it.
     let start = reconstruct(
         &scene,
@@ -237,12 +244,7 @@ fn frozen_frames_land_near_the_linked_equilibrium_on_a_gentle_net() {
     // A gently sculpted net, read with both bands: the frozen frames' fixed point is close to
     // the linked frames' minimum there, and the linked answer has the lower energy (it is the
     // minimum of the energy both evaluate at their own end).
-    let grid = Grid::new(4, 4, 0.3, Sides::ALL);
-    let (_, shape) = sculpt(&grid, Prior::Outward, |_, e| 0.31 + 0.01 * (e % 3) as f64);
-    let mut inner_grid = grid.clone();
-    inner_grid.sensors = Sensors::OuterInner;
-    let scene = inner_grid.build().unwrap();
-    let frame = measure(&scene, &shape).unwrap();
+    let (scene, _, frame) = gentle_net();
     let solve =
         |frames: Frames| reconstruct(&scene, &frame, &Options { frames, ..tight() }).unwrap();
     let linked = solve(Frames::Linked);

@@ -12,12 +12,14 @@ fn scenes() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/scenes")
 }
 
-#[test]
-fn reconstructs_the_shipped_wall_example() {
+/// `meshtwin reconstruct` of the shipped wall example with extra arguments; must succeed.
+fn reconstruct_wall(extra: &[&str]) -> meshtwin::Geometry {
     let dir = tempfile::tempdir().unwrap();
     let out = dir.path().join("wall.geometry.json");
-    let status = meshtwin()
-        .args(["reconstruct", "--scene"])
+    let o = meshtwin()
+        .arg("reconstruct")
+        .args(extra)
+        .arg("--scene")
         .arg(scenes().join("wall.scene.json"))
         .arg("--frame")
         .arg(scenes().join("wall-bulge.frame.json"))
@@ -25,12 +27,13 @@ fn reconstructs_the_shipped_wall_example() {
         .arg(&out)
         .output()
         .unwrap();
-    assert!(
-        status.status.success(),
-        "{}",
-        String::from_utf8_lossy(&status.stderr)
-    );
-    let g = meshtwin::Geometry::read(std::fs::File::open(&out).unwrap()).unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    meshtwin::Geometry::read(std::fs::File::open(&out).unwrap()).unwrap()
+}
+
+#[test]
+fn reconstructs_the_shipped_wall_example() {
+    let g = reconstruct_wall(&[]);
     assert!(g.converged);
     assert_eq!(g.members.len(), 54);
     assert!(g.residuals.max_length_error < 1e-5);
@@ -41,22 +44,8 @@ fn reconstructs_the_shipped_wall_example() {
 
 #[test]
 fn frozen_frames_reconstruct_the_wall_example_to_the_same_shape() {
-    let dir = tempfile::tempdir().unwrap();
-    let solve = |frames: &str| {
-        let out = dir.path().join(format!("{frames}.geometry.json"));
-        let o = meshtwin()
-            .args(["reconstruct", "--frames", frames, "--scene"])
-            .arg(scenes().join("wall.scene.json"))
-            .arg("--frame")
-            .arg(scenes().join("wall-bulge.frame.json"))
-            .arg("--out")
-            .arg(&out)
-            .output()
-            .unwrap();
-        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-        meshtwin::Geometry::read(std::fs::File::open(&out).unwrap()).unwrap()
-    };
-    let (linked, frozen) = (solve("linked"), solve("frozen"));
+    let linked = reconstruct_wall(&["--frames", "linked"]);
+    let frozen = reconstruct_wall(&["--frames", "frozen"]);
     assert!(linked.converged && frozen.converged);
     let apart = linked
         .vertices
