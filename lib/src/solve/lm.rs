@@ -94,6 +94,9 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
         apply(p, &step, scale);
         p.evaluate(true);
         let mut trial = p.energy();
+        // Whether the last evaluation is at the current point (a rejected correction restores
+        // the point but not the evaluation).
+        let mut at_point = true;
         // Chord corrections with the same factorisation: a straight step along a curved
         // valley of near-inextensible members leaves length errors of second order; one
         // back-substitution per correction pulls them back, the way a second-order
@@ -111,6 +114,7 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
                 trial = e;
             } else {
                 p.x.copy_from_slice(&before);
+                at_point = false;
                 break;
             }
         }
@@ -128,9 +132,12 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
             lambda = lambda.max(1e-12);
             nu = 2.0;
             // Frozen frames are refreshed here and define the next iteration's objective; a
-            // linked problem's last evaluation may be at a rejected correction.
-            p.refresh_frozen();
-            p.evaluate(true);
+            // linked problem is evaluated again only when its last evaluation was at a
+            // rejected correction.
+            if p.links.is_none() || !at_point {
+                p.refresh_frozen();
+                p.evaluate(true);
+            }
             evaluated = true;
             assembled = false;
             energy = p.energy();
