@@ -16,6 +16,13 @@ const CORRECTIONS: usize = 4;
 /// Largest damping before the solve gives up on the current point.
 const MAX_LAMBDA: f64 = 1e16;
 
+/// After a rejected step the trust radius (the largest particle move) becomes this fraction
+/// of the rejected step's length.
+const RADIUS_SHRINK: f64 = 0.5;
+
+/// After an accepted step the trust radius may grow to this multiple of the step's length.
+const RADIUS_GROW: f64 = 2.0;
+
 pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limits) -> Outcome {
     let mut lambda = 1e-6;
     let mut nu = 2.0;
@@ -33,6 +40,19 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
     let mut saved = p.x.clone();
     let mut before = p.x.clone();
     let mut gradient = Vec::new();
+    // The trust radius on every particle's move: the problem's largest step, shrunk after a
+    // rejected step and regrown by at most RADIUS_GROW per accepted one. Nielsen's damping
+    // alone, once it has shrunk to 1e-8 of the diagonal, lets the step grow threefold after
+    // every accepted one; where compressed members leave directions the Gauss-Newton model
+    // sees as nearly free, the next step then overshoots and is rejected, and the damping
+    // needs three or four more factorisations to shorten it (the shelves' refinement spent a
+    // third of its 81 iterations so).
+    let cap = if p.max_step > 0.0 {
+        p.max_step
+    } else {
+        f64::INFINITY
+    };
+    let mut radius = cap;
     while iterations < limits.max_iterations {
         iterations += 1;
         if !assembled {
@@ -83,8 +103,8 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
         // A trust radius on every particle's move: a long straight step can carry a member
         // through its neighbours into another basin (a flipped span) that the quadratic model
         // cannot see.
-        let scale = if p.max_step > 0.0 && full_norm > p.max_step {
-            p.max_step / full_norm
+        let scale = if full_norm > radius {
+            radius / full_norm
         } else {
             1.0
         };
@@ -97,6 +117,7 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
         // Whether the last evaluation is at the current point (a rejected correction restores
         // the point but not the evaluation).
         let mut at_point = true;
+        let mut corrected = 0;
         // Chord corrections with the same factorisation: a straight step along a curved
         // valley of near-inextensible members leaves length errors of second order; one
         // back-substitution per correction pulls them back, the way a second-order
@@ -112,6 +133,7 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
             let e = p.energy();
             if e.is_finite() && e < trial {
                 trial = e;
+                corrected += 1;
             } else {
                 p.x.copy_from_slice(&before);
                 at_point = false;
@@ -125,12 +147,13 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
             -1.0
         };
         tracing::trace!(
-            iterations, energy, trial, predicted, rho, lambda, step_norm, "lm step"
+            iterations, energy, trial, predicted, rho, lambda, step_norm, corrected, "lm step"
         );
         if trial.is_finite() && rho > 0.0 {
             lambda *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
             lambda = lambda.max(1e-12);
             nu = 2.0;
+            radius = radius.max(RADIUS_GROW * step_norm).min(cap);
             // Frozen frames are refreshed here and define the next iteration's objective; a
             // linked problem is evaluated again only when its last evaluation was at a
             // rejected correction.
@@ -148,6 +171,15 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
         } else {
             p.x.copy_from_slice(&saved);
             evaluated = false;
+            // A step below the tolerance whose decrease is lost in the energy's round-off
+            // (predicted 1e-17 J of 0.18 J: rho of either sign) says nothing about the point;
+            // the undamped step there does. Without this, the damping climbed through a dozen
+            // such rejections to 1e13 before the loop stopped.
+            if step_norm < limits.tolerance {
+                certifying = true;
+            } else {
+                radius = (RADIUS_SHRINK * step_norm).max(limits.tolerance);
+            }
             lambda *= nu;
             nu *= 2.0;
             if lambda > MAX_LAMBDA {

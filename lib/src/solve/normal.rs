@@ -139,6 +139,13 @@ impl NormalEquations {
         self.diag_slot = diag_slot;
         self.gradient = vec![0.0; n];
         self.key = Some((p.unknowns, p.rows(), p.row_particles.len()));
+        tracing::debug!(
+            unknowns = nb,
+            rows = p.rows(),
+            pairs = self.pair_slot.len(),
+            entries = self.row_idx.len(),
+            "normal equations pattern"
+        );
     }
 
     /// Assembles `J^T W J` plus the distance rows' geometric stiffness, and `J^T W r`, from
