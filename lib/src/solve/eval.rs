@@ -443,8 +443,22 @@ mod tests {
             row: r3,
             normal: [0.0, 0.6, 0.8],
         });
+        // A line through one vertex (the coarse pass's bias rows): both ends of its frame are
+        // that vertex, whose normal then counts twice.
+        p.members.push(MemberFrame {
+            particles: vec![1, 0, 4],
+            vertices: [0, 0],
+        });
+        let r4 = p.add_row(t, 1.0, &[1, 0, 4]);
+        p.add_row(t, 1.0, &[1, 0, 4]);
+        p.goals.push(Goal::Bend {
+            row: r4,
+            rest: -0.2,
+            member: 1,
+        });
         p.refresh();
         p.link_frames();
+        assert_eq!(p.particles_of(r4), &[1, 0, 4, 2]);
         // The member's frame is made of its ends and the face around vertex 0: its bend rows
         // now hold particles 0 and 4 too.
         assert_eq!(p.particles_of(r1), &[1, 2, 3, 0, 4]);

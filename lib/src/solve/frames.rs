@@ -319,7 +319,15 @@ impl Problem {
             // d axis = -[chord]x d(n_a + n_b) + [n_a + n_b]x d chord.
             let through_normals = pm * -skew(chord);
             let mut slots = links.star_slot[links.star_slot_offset[m]..].iter();
-            for v in [va, vb] {
+            // A member whose two ends are one vertex (the coarse pass's line through a vertex)
+            // has the sum 2 n_v: its star is walked once, twice over.
+            let (ends_at, twice) = if va == vb {
+                (&[va][..], 2.0)
+            } else {
+                (&[va, vb][..], 1.0)
+            };
+            let through_normals = through_normals * twice;
+            for &v in ends_at {
                 if v >= nv {
                     continue;
                 }
