@@ -26,6 +26,9 @@ pub(crate) struct NormalEquations {
     /// the row, the value slot base of their block (or usize::MAX when either is fixed).
     pair_slot: Vec<usize>,
     pair_offset: Vec<usize>,
+    /// Whether row k + 1 has row k's particles (a bend goal's in-plane and lateral rows):
+    /// the two are assembled in one pass over their pairs.
+    twin: Vec<bool>,
     /// Slot of each unknown block's diagonal entries (a, a).
     diag_slot: Vec<[usize; 3]>,
     symbolic: Option<SymbolicLlt<usize>>,
@@ -134,6 +137,9 @@ impl NormalEquations {
         self.values = vec![0.0; row_idx.len()];
         self.col_ptr = col_ptr;
         self.row_idx = row_idx;
+        self.twin = (0..p.rows())
+            .map(|k| k + 1 < p.rows() && p.particles_of(k) == p.particles_of(k + 1))
+            .collect();
         self.pair_slot = pair_slot;
         self.pair_offset = pair_offset;
         self.diag_slot = diag_slot;
@@ -165,17 +171,26 @@ impl NormalEquations {
         }
         self.values.iter_mut().for_each(|v| *v = 0.0);
         self.gradient.iter_mut().for_each(|v| *v = 0.0);
-        for k in 0..p.rows() {
+        let mut k = 0;
+        while k < p.rows() {
+            // A row and, when it has the same particles, the next one (weight 0 otherwise).
+            let twin = self.twin[k];
             let w = p.row_weight[k];
             let r = p.r[k];
             let o = p.row_offset[k];
+            let (w2, r2, o2) = if twin {
+                (p.row_weight[k + 1], p.r[k + 1], p.row_offset[k + 1])
+            } else {
+                (0.0, 0.0, o)
+            };
             let parts = p.particles_of(k);
             let mut pair = self.pair_offset[k];
             for (a, &pa) in parts.iter().enumerate() {
                 let ga = p.jac[o + a];
+                let ha = p.jac[o2 + a];
                 if let Some(ia) = p.unknown[pa] {
                     for c in 0..3 {
-                        self.gradient[3 * ia + c] += w * r * ga[c];
+                        self.gradient[3 * ia + c] += w * r * ga[c] + w2 * r2 * ha[c];
                     }
                 }
                 for (boff, &pb) in parts[a..].iter().enumerate() {
@@ -185,15 +200,16 @@ impl NormalEquations {
                         continue;
                     }
                     let gb = p.jac[o + a + boff];
+                    let hb = p.jac[o2 + a + boff];
                     let (ia, ib) = (p.unknown[pa].unwrap_or(0), p.unknown[pb].unwrap_or(0));
                     // Block (I, J) with I <= J holds g_I g_J^T; entry (x, y) is row 3I+x,
                     // column 3J+y.
-                    let (gi, gj, same) = if ia < ib {
-                        (ga, gb, false)
+                    let (gi, gj, hi, hj, same) = if ia < ib {
+                        (ga, gb, ha, hb, false)
                     } else if ia > ib {
-                        (gb, ga, false)
+                        (gb, ga, hb, ha, false)
                     } else {
-                        (ga, gb, true)
+                        (ga, gb, ha, hb, true)
                     };
                     let j = ia.max(ib);
                     let base_col = self.col_ptr[3 * j];
@@ -201,14 +217,16 @@ impl NormalEquations {
                     for y in 0..3 {
                         let col_start = self.col_ptr[3 * j + y] + q3;
                         let rows = if same { y + 1 } else { 3 };
+                        let (wy, w2y) = (w * gj[y], w2 * hj[y]);
                         // Distinct particles have distinct unknowns, so `same` means a
                         // particle paired with itself: its diagonal block gets g g^T.
                         for x in 0..rows {
-                            self.values[col_start + x] += w * gi[x] * gj[y];
+                            self.values[col_start + x] += gi[x] * wy + hi[x] * w2y;
                         }
                     }
                 }
             }
+            k += if twin { 2 } else { 1 };
         }
         self.gn_diagonal.resize(self.n, 0.0);
         for (j, s) in self.diag_slot.iter().enumerate() {
