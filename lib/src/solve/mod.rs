@@ -19,6 +19,7 @@
 mod dr;
 mod eval;
 pub mod export;
+mod factor;
 mod frames;
 mod lm;
 mod normal;

@@ -7,12 +7,8 @@
 
 use std::collections::HashMap;
 
-use faer::linalg::solvers::SolveCore;
-use faer::sparse::linalg::solvers::{Llt, SymbolicLlt};
-use faer::sparse::{SparseColMatRef, SymbolicSparseColMat};
-use faer::{Conj, MatMut, Side};
-
 use super::eval::Problem;
+use super::factor::Cholesky;
 
 /// Assembled normal equations with a cached symbolic factorisation.
 #[derive(Default)]
@@ -31,11 +27,10 @@ pub(crate) struct NormalEquations {
     twin: Vec<bool>,
     /// Slot of each unknown block's diagonal entries (a, a).
     diag_slot: Vec<[usize; 3]>,
-    symbolic: Option<SymbolicLlt<usize>>,
+    /// The pattern's Cholesky factorisation (symbolic part once, numeric per solve).
+    cholesky: Option<Cholesky>,
     /// Whether compressed rows' geometric stiffness is left out.
     tension_only: bool,
-    /// The last numeric factorisation, for extra solves with the same matrix.
-    llt: Option<Llt<usize, f64>>,
     /// Values of `J^T W J`.
     pub values: Vec<f64>,
     /// `J^T W r`, three entries per unknown.
@@ -130,9 +125,7 @@ impl NormalEquations {
                 ]
             })
             .collect();
-        let symbolic_mat =
-            SymbolicSparseColMat::new_checked(n, n, col_ptr.clone(), None, row_idx.clone());
-        self.symbolic = SymbolicLlt::try_new(symbolic_mat.as_ref(), Side::Upper).ok();
+        self.cholesky = Cholesky::new(n, &col_ptr, &row_idx);
         self.n = n;
         self.values = vec![0.0; row_idx.len()];
         self.col_ptr = col_ptr;
@@ -308,7 +301,6 @@ impl NormalEquations {
 
     /// Solves `(H + lambda diag(H) + eps I) dx = -g`; `None` when the factorisation fails.
     pub fn solve_step(&mut self, lambda: f64) -> Option<Vec<f64>> {
-        let symbolic = self.symbolic.clone()?;
         let max_diag = self.gn_diagonal.iter().fold(0.0f64, |m, &d| m.max(d));
         let eps = (max_diag * 1e-12).max(1e-300);
         self.work.clone_from(&self.values);
@@ -317,21 +309,10 @@ impl NormalEquations {
                 self.work[i] += lambda * self.gn_diagonal[3 * j + c] + eps;
             }
         }
-        let symbolic_mat = unsafe {
-            // SAFETY: col_ptr and row_idx were checked by `new_checked` in `build` and have
-            // not changed since.
-            faer::sparse::SymbolicSparseColMatRef::new_unchecked(
-                self.n,
-                self.n,
-                &self.col_ptr,
-                None,
-                &self.row_idx,
-            )
-        };
-        let mat = SparseColMatRef::new(symbolic_mat, &self.work);
-        self.llt = None;
-        let llt = Llt::try_new_with_symbolic(symbolic, mat, Side::Upper).ok()?;
-        self.llt = Some(llt);
+        let cholesky = self.cholesky.as_mut()?;
+        if !cholesky.factor(&self.work) {
+            return None;
+        }
         let gradient = std::mem::take(&mut self.gradient);
         let step = self.resolve(&gradient);
         self.gradient = gradient;
@@ -339,13 +320,9 @@ impl NormalEquations {
     }
 
     /// Solves the last factored system for another gradient: `-(H + damping)^-1 g`.
-    pub fn resolve(&self, gradient: &[f64]) -> Option<Vec<f64>> {
-        let llt = self.llt.as_ref()?;
+    pub fn resolve(&mut self, gradient: &[f64]) -> Option<Vec<f64>> {
+        let cholesky = self.cholesky.as_mut()?;
         let mut rhs: Vec<f64> = gradient.iter().map(|g| -g).collect();
-        llt.solve_in_place_with_conj(
-            Conj::No,
-            MatMut::from_column_major_slice_mut(&mut rhs, self.n, 1),
-        );
-        rhs.iter().all(|v| v.is_finite()).then_some(rhs)
+        cholesky.solve(&mut rhs).then_some(rhs)
     }
 }
