@@ -138,13 +138,17 @@ impl Cholesky {
         for (&s, &v) in self.slot.iter().zip(upper_values) {
             self.values[s] = v;
         }
-        let pattern = SymbolicSparseColMatRef::new_checked(
-            self.n,
-            self.n,
-            &self.col_ptr,
-            None,
-            &self.row_idx,
-        );
+        // SAFETY: the permuted pattern was built in `new` with sorted, in-bounds rows and
+        // monotone column pointers, and has not changed since.
+        let pattern = unsafe {
+            SymbolicSparseColMatRef::new_unchecked(
+                self.n,
+                self.n,
+                &self.col_ptr,
+                None,
+                &self.row_idx,
+            )
+        };
         let mat = SparseColMatRef::new(pattern, &self.values);
         let stack = MemStack::new(&mut self.scratch);
         let regularization = LltRegularization::default();

@@ -5,8 +5,6 @@
 //! the problem's rows, so it and the symbolic factorisation (with its fill-reducing ordering)
 //! are computed once and reused for every iteration and every frame of a stream.
 
-use std::collections::HashMap;
-
 use super::eval::Problem;
 use super::factor::Cholesky;
 
@@ -75,11 +73,9 @@ impl NormalEquations {
         let mut col_ptr = Vec::with_capacity(n + 1);
         let mut row_idx = Vec::new();
         col_ptr.push(0);
-        let mut index: HashMap<(usize, usize), usize> = HashMap::new();
+        // Block row i's position in block column j's sorted list.
+        let index = |i: usize, j: usize| cols[j].binary_search(&i).unwrap_or_default();
         for (j, c) in cols.iter().enumerate() {
-            for (q, &i) in c.iter().enumerate() {
-                index.insert((i, j), q);
-            }
             for b in 0..3 {
                 for &i in c {
                     let rows = if i < j { 3 } else { b + 1 };
@@ -102,7 +98,7 @@ impl NormalEquations {
                     let s = match (p.unknown[pa], p.unknown[pb]) {
                         (Some(ia), Some(ib)) => {
                             let (i, j) = (ia.min(ib), ia.max(ib));
-                            let q = index[&(i, j)];
+                            let q = index(i, j);
                             // Encode the block by the slot of its (0, 0) entry; the column
                             // stride is resolved at assembly from col_ptr.
                             slot(BlockPos { q, j }, 0, 0, &col_ptr)
@@ -116,7 +112,7 @@ impl NormalEquations {
         }
         let diag_slot = (0..nb)
             .map(|j| {
-                let q = index[&(j, j)];
+                let q = index(j, j);
                 let pos = BlockPos { q, j };
                 [
                     slot(pos, 0, 0, &col_ptr),
