@@ -272,8 +272,10 @@ impl NormalEquations {
                 }
             }
             if let (Some(ia), Some(ib)) = (ua, ub) {
-                let (i, j) = (ia.min(ib), ia.max(ib));
-                let q3 = 3 * self.block_q(i, j);
+                // The row's pairs are (0, 0), (0, 1), (1, 1): the second is the off-diagonal
+                // block's (0, 0) slot.
+                let j = ia.max(ib);
+                let q3 = self.pair_slot[self.pair_offset[row] + 1] - self.col_ptr[3 * j];
                 for y in 0..3 {
                     let col = self.col_ptr[3 * j + y] + q3;
                     for x in 0..3 {
@@ -282,17 +284,6 @@ impl NormalEquations {
                 }
             }
         }
-    }
-
-    /// Position of block row `i` in block column `j`'s sorted list.
-    fn block_q(&self, i: usize, j: usize) -> usize {
-        // Block column j's first scalar column lists 3 rows per block row before the
-        // diagonal block; find i among them by binary search on row indices.
-        let start = self.col_ptr[3 * j];
-        let end = self.col_ptr[3 * j + 1];
-        let rows = &self.row_idx[start..end];
-        let pos = rows.partition_point(|&r| r < 3 * i);
-        pos / 3
     }
 
     /// Solves `(H + lambda diag(H) + eps I) dx = -g`; `None` when the factorisation fails.
