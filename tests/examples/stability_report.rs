@@ -1,11 +1,21 @@
 //! Runs the stability suite with both solvers and prints `docs/stability.md`'s table.
 //!
 //! `cargo run --release -p meshtwin-e2e --example stability_report > docs/stability.md`
+//!
+//! `ONLY=text` runs only the cases whose name contains it; with `RUST_LOG` set (e.g.
+//! `RUST_LOG=meshtwin=trace`, every Levenberg-Marquardt step) the solvers' tracing goes to
+//! stderr.
 
 use meshtwin::Solver;
 use meshtwin_e2e::stability::{all_finite, cases, run};
 
 fn main() {
+    if std::env::var("RUST_LOG").is_ok() {
+        tracing_subscriber::fmt()
+            .with_env_filter(tracing_subscriber::EnvFilter::from_default_env())
+            .with_writer(std::io::stderr)
+            .init();
+    }
     println!("# Stability suite\n");
     println!(
         "Stiff and extreme cases for the reconstruction solvers, from a real run of\n\
@@ -19,6 +29,11 @@ fn main() {
     );
     println!("| --- | --- | --- | --- | --- | --- | --- | --- | --- |");
     for case in cases(true) {
+        if let Ok(only) = std::env::var("ONLY")
+            && !case.name.contains(&only)
+        {
+            continue;
+        }
         let solvers: &[Solver] = if case.scene.edge_count() > 1000 {
             &[Solver::Fast]
         } else {

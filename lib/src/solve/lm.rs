@@ -45,8 +45,8 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
     // alone, once it has shrunk to 1e-8 of the diagonal, lets the step grow threefold after
     // every accepted one; where compressed members leave directions the Gauss-Newton model
     // sees as nearly free, the next step then overshoots and is rejected, and the damping
-    // needs three or four more factorisations to shorten it (the shelves' refinement spent a
-    // third of its 81 iterations so).
+    // needs three or four more factorisations to shorten it (`docs/bench.md`, "Solver speed,
+    // second pass").
     let cap = if p.max_step > 0.0 {
         p.max_step
     } else {
