@@ -147,6 +147,11 @@ pub fn baselines(scenario: &Scenario, truth: &GroundTruth) -> Result<Baselines> 
         r.solve(frame, &Options::default())
             .map_err(|e| BenchError::reconstruct(&scenario.name, e))
     };
+    // The first reconstruction in a process also allocates what then lives as long as the
+    // process (one-time statics): measured, 3.6 MiB counted against whichever scenario ran
+    // first. One reconstruction before the measured one leaves the peak to what a
+    // reconstruction itself holds; each is cold (a new reconstructor).
+    drop(solve(&truth.state.exact)?);
     let base = alloc::current();
     alloc::reset_peak();
     let exact = solve(&truth.state.exact)?;

@@ -15,7 +15,6 @@ pub(crate) struct NormalEquations {
     key: Option<(usize, usize, usize)>,
     n: usize,
     col_ptr: Vec<usize>,
-    row_idx: Vec<usize>,
     /// For each row of the problem, for each pair (j <= k) of its particles' positions within
     /// the row, the value slot base of their block (or usize::MAX when either is fixed).
     pair_slot: Vec<usize>,
@@ -125,7 +124,6 @@ impl NormalEquations {
         self.n = n;
         self.values = vec![0.0; row_idx.len()];
         self.col_ptr = col_ptr;
-        self.row_idx = row_idx;
         self.twin = (0..p.rows())
             .map(|k| k + 1 < p.rows() && p.particles_of(k) == p.particles_of(k + 1))
             .collect();
@@ -138,7 +136,7 @@ impl NormalEquations {
             unknowns = nb,
             rows = p.rows(),
             pairs = self.pair_slot.len(),
-            entries = self.row_idx.len(),
+            entries = self.values.len(),
             "normal equations pattern"
         );
     }
