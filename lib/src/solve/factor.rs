@@ -129,14 +129,25 @@ impl Cholesky {
     }
 
     /// Factors the matrix with these upper-triangular values (in the original pattern's
-    /// order); false when it is not positive definite.
-    pub fn factor(&mut self, upper_values: &[f64]) -> bool {
+    /// order), each `(slot, add)` of `shift` added to its value (the damping on the diagonal);
+    /// false when it is not positive definite.
+    pub fn factor(
+        &mut self,
+        upper_values: &[f64],
+        shift: impl IntoIterator<Item = (usize, f64)>,
+    ) -> bool {
         self.factored = false;
         if upper_values.len() != self.slot.len() {
             return false;
         }
         for (&s, &v) in self.slot.iter().zip(upper_values) {
             self.values[s] = v;
+        }
+        for (k, add) in shift {
+            match self.slot.get(k) {
+                Some(&s) => self.values[s] += add,
+                None => return false,
+            }
         }
         // SAFETY: the permuted pattern was built in `new` with sorted, in-bounds rows and
         // monotone column pointers, and has not changed since.
@@ -264,7 +275,7 @@ mod tests {
                 c.symbolic.raw(),
                 SymbolicCholeskyRaw::Supernodal(_)
             ));
-            assert!(c.factor(&values), "side {side}: factored");
+            assert!(c.factor(&values, []), "side {side}: factored");
             let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
             let mut x = b.clone();
             assert!(c.solve(&mut x));
@@ -285,8 +296,14 @@ mod tests {
         let (n, col_ptr, row_idx, mut values) = grid(5, 1, 1);
         values[0] = -3.0;
         let mut c = Cholesky::new(n, &col_ptr, &row_idx).expect("analysed");
-        assert!(!c.factor(&values));
+        assert!(!c.factor(&values, []));
         let mut x = vec![1.0; n];
         assert!(!c.solve(&mut x), "no solve without a factorisation");
+        // The shift lands on its entry: the first diagonal entry (slot 0) made positive again.
+        assert!(c.factor(&values, [(0, 39.0)]));
+        assert!(
+            !c.factor(&values, [(values.len(), 39.0)]),
+            "a slot outside the pattern"
+        );
     }
 }

@@ -34,7 +34,6 @@ pub(crate) struct NormalEquations {
     pub gradient: Vec<f64>,
     /// Diagonal of the Gauss-Newton part `J^T W J` (the damping scale), three per unknown.
     gn_diagonal: Vec<f64>,
-    work: Vec<f64>,
 }
 
 /// Where a block (I, J), I <= J, sits: block row I is the q-th in block column J's sorted
@@ -288,14 +287,14 @@ impl NormalEquations {
     pub fn solve_step(&mut self, lambda: f64) -> Option<Vec<f64>> {
         let max_diag = self.gn_diagonal.iter().fold(0.0f64, |m, &d| m.max(d));
         let eps = (max_diag * 1e-12).max(1e-300);
-        self.work.clone_from(&self.values);
-        for (j, s) in self.diag_slot.iter().enumerate() {
-            for (c, &i) in s.iter().enumerate() {
-                self.work[i] += lambda * self.gn_diagonal[3 * j + c] + eps;
-            }
-        }
+        let gn = &self.gn_diagonal;
+        let shift = self.diag_slot.iter().enumerate().flat_map(|(j, s)| {
+            s.iter()
+                .enumerate()
+                .map(move |(c, &i)| (i, lambda * gn[3 * j + c] + eps))
+        });
         let cholesky = self.cholesky.as_mut()?;
-        if !cholesky.factor(&self.work) {
+        if !cholesky.factor(&self.values, shift) {
             return None;
         }
         let gradient = std::mem::take(&mut self.gradient);
