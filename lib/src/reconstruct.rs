@@ -35,10 +35,11 @@ const MISSING_WEIGHT: f64 = 1e-3;
 /// Stiffness factor of the rigid segments (cylinder radius, guide) over the free spans.
 const RIGID_FACTOR: f64 = 10.0;
 /// Weight of a line's in-surface turn at a vertex in the coarse pass, relative to its bias
-/// row, with linked frames (frozen ones keep it free). Zero (free, as an axle lets it be) leaves the coarse pass a near-free mode once its
-/// frames follow the vertices: turning the other line about this one tilts the vertex normal
-/// and makes the in-plane angle whatever the bias asks (the exact-reading saddle drifted 21 mm
-/// in 200 iterations, an out-of-reach dome's cold pass chose another branch). At 0.1 the
+/// row, with linked frames (frozen ones keep it free). Zero (free, as an axle lets it be)
+/// leaves the coarse pass a near-free mode once its frames follow the vertices: turning the
+/// other line about this one tilts the vertex normal and makes the in-plane angle whatever the
+/// bias asks (the exact-reading saddle drifted 21 mm in 200 iterations, an out-of-reach dome's
+/// cold pass chose another branch). At 0.1 the
 /// coarse passes of every bench scenario converge in 2 to 4 iterations, 1 to 5 mm closer to
 /// the rods, and the full pipeline lands on the same equilibria (`docs/bench.md`, "Frames").
 const LATERAL_BIAS: f64 = 0.1;
