@@ -4,12 +4,12 @@
 //!
 //! `cargo run --release -p meshtwin-bench --example solver_speed -- wall net-1k net-10k`
 //!
-//! Scenarios up to 2 000 modules get the rod ground truth as `meshtwin bench` makes it (95 %
-//! then 100 % of the shape, 2 mm readings), cached in the system's temporary directory
-//! (`meshtwin-speed-cache/`, the net-1k's takes minutes). Larger ones, whose rod truth takes
-//! hours, get the readings `measure` gives for the designed shape (`displaced`, exact
-//! readings): their error column is then against the designed surface, which is not an
-//! equilibrium of the model.
+//! Scenarios up to 2 000 modules (`ROD_MAX=N`: N) get the rod ground truth as `meshtwin bench`
+//! makes it (95 % then 100 % of the shape, 2 mm readings), kept in the system's temporary
+//! directory (`meshtwin-speed-cache/`, the same files as `meshtwin bench --truth-cache`; the
+//! net-1k's takes minutes, the net-10k's hours). Larger ones get the readings `measure` gives
+//! for the designed shape (`displaced`, exact readings): their error column is then against
+//! the designed surface, which is not an equilibrium of the model.
 //!
 //! Each run is repeated until 0.5 s are spent (at most 15 times, once above 2 000 modules) and
 //! the median wall time reported, beside the mean CPU time of the solving thread (the machine
@@ -57,34 +57,41 @@ fn scenario(name: &str) -> Scenario {
 
 fn truth(sc: &Scenario) -> Truth {
     let dir = std::env::temp_dir().join("meshtwin-speed-cache");
-    let path = dir.join(format!("{}.json", sc.name));
+    let rod_max: usize = std::env::var("ROD_MAX")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(2_000);
+    if sc.scene.edge_count() <= rod_max {
+        let (gt, source) =
+            meshtwin_bench::truth::ground_truth_cached(sc, &PhysicsOptions::default(), Some(&dir))
+                .expect("ground truth");
+        eprintln!(
+            "{}: ground truth in {:.1} s ({source:?})",
+            sc.name, gt.seconds
+        );
+        return Truth {
+            before: gt.before.quantised,
+            frame: gt.state.quantised,
+            vertices: gt.state.vertices,
+            kind: "rods".into(),
+        };
+    }
+    let path = dir.join(format!("{}.designed.json", sc.name));
     if let Ok(t) = std::fs::read_to_string(&path)
         && let Ok(t) = serde_json::from_str(&t)
     {
         return t;
     }
-    let t = if sc.scene.edge_count() <= 2_000 {
-        let gt = meshtwin_bench::truth::ground_truth(sc, &PhysicsOptions::default())
-            .expect("ground truth");
-        eprintln!("{}: ground truth in {:.1} s", sc.name, gt.seconds);
-        Truth {
-            before: gt.before.quantised,
-            frame: gt.state.quantised,
-            vertices: gt.state.vertices,
-            kind: "rods".into(),
-        }
-    } else {
-        let shape = |amount: f64| {
-            displaced(&sc.scene, |p| sc.displacement(p, amount) * sc.falloff(p))
-                .expect("displaced shape")
-        };
-        let (before, after) = (shape(0.95), shape(1.0));
-        Truth {
-            before: measure(&sc.scene, &before).expect("readings"),
-            frame: measure(&sc.scene, &after).expect("readings"),
-            vertices: after.vertices,
-            kind: "designed".into(),
-        }
+    let shape = |amount: f64| {
+        displaced(&sc.scene, |p| sc.displacement(p, amount) * sc.falloff(p))
+            .expect("displaced shape")
+    };
+    let (before, after) = (shape(0.95), shape(1.0));
+    let t = Truth {
+        before: measure(&sc.scene, &before).expect("readings"),
+        frame: measure(&sc.scene, &after).expect("readings"),
+        vertices: after.vertices,
+        kind: "designed".into(),
     };
     std::fs::create_dir_all(&dir).ok();
     std::fs::write(&path, serde_json::to_string(&t).expect("json")).ok();

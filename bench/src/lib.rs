@@ -54,6 +54,9 @@ pub struct BenchOptions {
     pub peer: Option<PeerSetup>,
     /// The ground-truth simulator's settings.
     pub physics: PhysicsOptions,
+    /// Where ground truths are kept between runs ([`truth::ground_truth_cached`]); `None`:
+    /// simulated every run.
+    pub truth_cache: Option<PathBuf>,
 }
 
 impl BenchOptions {
@@ -68,6 +71,7 @@ impl BenchOptions {
             },
             peer: None,
             physics: PhysicsOptions::default(),
+            truth_cache: None,
         }
     }
 }
@@ -87,9 +91,15 @@ pub fn bench(
         runs: Vec::new(),
     };
     for sc in scenarios.iter().filter(|s| !opts.quick || s.quick) {
-        let gt = truth::ground_truth(sc, &opts.physics)?;
+        let (gt, source) =
+            truth::ground_truth_cached(sc, &opts.physics, opts.truth_cache.as_deref())?;
+        let how = match &source {
+            truth::TruthSource::Simulated => String::new(),
+            truth::TruthSource::Cached => " (cached)".to_string(),
+            truth::TruthSource::NotCached(why) => format!(" (not cached: {why})"),
+        };
         progress(&format!(
-            "{}: ground truth of {} modules in {:.1} s (converged {})",
+            "{}: ground truth of {} modules in {:.1} s{how} (converged {})",
             sc.name,
             sc.scene.edge_count(),
             gt.seconds,

@@ -2,6 +2,8 @@
 //! than the reconstruction model, sculpted as a person would and read through the
 //! resistive-ladder model.
 
+use std::io::Write;
+use std::path::Path;
 use std::time::Instant;
 
 use meshtwin::{Frame, Reading, Scene};
@@ -9,6 +11,7 @@ use meshtwin_truth::{
     BandExtensions, LadderNoise, ModuleReading, PhysicsOptions, TruthModule, TruthScene, TruthSim,
     read_sensors, settings_for_shape,
 };
+use serde::{Deserialize, Serialize};
 
 use crate::error::{BenchError, Result};
 use crate::scenario::Scenario;
@@ -52,7 +55,7 @@ pub fn truth_scene(scene: &Scene) -> TruthScene {
 }
 
 /// One sculpted state: its simulated equilibrium and its readings.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct TruthState {
     /// The simulated vertex centres.
     pub vertices: Vec<[f64; 3]>,
@@ -69,7 +72,7 @@ pub struct TruthState {
 }
 
 /// A scenario's ground truth: the full shape and, for warm starts, the state just before it.
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Serialize, Deserialize)]
 pub struct GroundTruth {
     /// The sculpting step before the final state (progress [`WARM_PROGRESS`]).
     pub before: TruthState,
@@ -103,16 +106,33 @@ pub fn frame_of(readings: &[ModuleReading], exact: bool, t: f64) -> Frame {
     Frame::new(t, edges)
 }
 
+/// The band settings for a scenario's shape at [`WARM_PROGRESS`] and at 1.
+fn settings_pair(scenario: &Scenario, ts: &TruthScene) -> Result<[Vec<BandExtensions>; 2]> {
+    let at = |amount: f64| {
+        settings_for_shape(ts, &scenario.target(amount))
+            .map_err(|e| BenchError::truth(&scenario.name, e))
+    };
+    Ok([at(WARM_PROGRESS)?, at(1.0)?])
+}
+
 /// Simulates a scenario: the band settings for its shape at [`WARM_PROGRESS`] then at 1, each
 /// solved to equilibrium from the last (as a person sculpts), and read.
 pub fn ground_truth(scenario: &Scenario, physics: &PhysicsOptions) -> Result<GroundTruth> {
     let ts = truth_scene(&scenario.scene);
+    let settings = settings_pair(scenario, &ts)?;
+    simulate_settings(scenario, &ts, settings, physics)
+}
+
+fn simulate_settings(
+    scenario: &Scenario,
+    ts: &TruthScene,
+    settings: [Vec<BandExtensions>; 2],
+    physics: &PhysicsOptions,
+) -> Result<GroundTruth> {
     let started = Instant::now();
-    let mut sim = TruthSim::new(&ts, physics).map_err(|e| BenchError::truth(&scenario.name, e))?;
+    let mut sim = TruthSim::new(ts, physics).map_err(|e| BenchError::truth(&scenario.name, e))?;
     let mut states = Vec::new();
-    for (k, amount) in [WARM_PROGRESS, 1.0].into_iter().enumerate() {
-        let settings = settings_for_shape(&ts, &scenario.target(amount))
-            .map_err(|e| BenchError::truth(&scenario.name, e))?;
+    for (k, settings) in settings.into_iter().enumerate() {
         let solution = sim
             .set_extensions(&settings)
             .map_err(|e| BenchError::truth(&scenario.name, e))?;
@@ -134,4 +154,111 @@ pub fn ground_truth(scenario: &Scenario, physics: &PhysicsOptions) -> Result<Gro
         state,
         seconds: started.elapsed().as_secs_f64(),
     })
+}
+
+/// Format tag of a cached ground truth.
+pub const TRUTH_CACHE_FORMAT: &str = "meshtwin-truth-cache/1";
+
+/// Everything a ground truth is computed from: a cached one is used only when all of it is
+/// equal (the simulator's version included; after changing the simulator itself within a
+/// version, clear the cache).
+#[derive(Debug, PartialEq, Serialize, Deserialize)]
+struct CacheKey {
+    simulator: String,
+    scene: TruthScene,
+    settings: [Vec<BandExtensions>; 2],
+    physics: PhysicsOptions,
+}
+
+/// A cache file: its key and the truth.
+#[derive(Serialize, Deserialize)]
+struct CacheFile {
+    format: String,
+    key: CacheKey,
+    truth: GroundTruth,
+}
+
+/// Where a ground truth came from.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum TruthSource {
+    /// Simulated in this call (and, with a cache directory, kept there).
+    Simulated,
+    /// Read from the cache (its `seconds` are those of the run that simulated it).
+    Cached,
+    /// Simulated in this call, but the cache could not take it: why.
+    NotCached(String),
+}
+
+/// [`ground_truth`], kept in `dir` (when given) as `<scenario>.truth.json`: a file whose
+/// inputs (the simulator's scene, the band settings, the physics options and the simulator's
+/// version) all equal this call's is read instead of simulating; otherwise the truth is
+/// simulated and the file replaced. A cache file that cannot be read or parsed is reported
+/// (`tracing::warn!`) and simulated over. The file is written whole or not at all (a
+/// temporary file, synced, renamed over it); when that fails the truth is still returned,
+/// with [`TruthSource::NotCached`] saying why.
+pub fn ground_truth_cached(
+    scenario: &Scenario,
+    physics: &PhysicsOptions,
+    dir: Option<&Path>,
+) -> Result<(GroundTruth, TruthSource)> {
+    let Some(dir) = dir else {
+        return Ok((ground_truth(scenario, physics)?, TruthSource::Simulated));
+    };
+    let ts = truth_scene(&scenario.scene);
+    let settings = settings_pair(scenario, &ts)?;
+    let key = CacheKey {
+        simulator: meshtwin_truth::VERSION.to_string(),
+        scene: ts,
+        settings,
+        physics: *physics,
+    };
+    let path = dir.join(format!("{}.truth.json", scenario.name));
+    match std::fs::read(&path) {
+        Ok(bytes) => match serde_json::from_slice::<CacheFile>(&bytes) {
+            Ok(file) if file.format == TRUTH_CACHE_FORMAT && file.key == key => {
+                return Ok((file.truth, TruthSource::Cached));
+            }
+            Ok(_) => tracing::info!(
+                path = %path.display(),
+                "cached ground truth is for other inputs: simulating"
+            ),
+            Err(e) => tracing::warn!(
+                path = %path.display(),
+                error = %e,
+                "cached ground truth unreadable: simulating"
+            ),
+        },
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => tracing::warn!(
+            path = %path.display(),
+            error = %e,
+            "cached ground truth unreadable: simulating"
+        ),
+    }
+    let truth = simulate_settings(scenario, &key.scene, key.settings.clone(), physics)?;
+    let file = CacheFile {
+        format: TRUTH_CACHE_FORMAT.to_string(),
+        key,
+        truth,
+    };
+    let source = match write_cache(dir, &path, &file) {
+        Ok(()) => TruthSource::Simulated,
+        Err(e) => TruthSource::NotCached(e.to_string()),
+    };
+    Ok((file.truth, source))
+}
+
+/// Writes a cache file whole: a temporary file in `dir`, flushed, then renamed over `path`.
+fn write_cache(dir: &Path, path: &Path, file: &CacheFile) -> Result<()> {
+    let io = |what: &str, e: &dyn std::fmt::Display| {
+        BenchError::Io(format!("truth cache {}: {what}: {e}", path.display()))
+    };
+    std::fs::create_dir_all(dir).map_err(|e| io("creating its directory", &e))?;
+    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(|e| io("temporary file", &e))?;
+    serde_json::to_writer(std::io::BufWriter::new(&mut tmp), file)
+        .map_err(|e| io("writing", &e))?;
+    tmp.as_file_mut().flush().map_err(|e| io("writing", &e))?;
+    tmp.as_file().sync_all().map_err(|e| io("syncing", &e))?;
+    tmp.persist(path).map_err(|e| io("renaming", &e.error))?;
+    Ok(())
 }

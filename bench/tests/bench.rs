@@ -218,3 +218,57 @@ fn the_peer_evaluates_the_exported_problem_as_the_library_does() {
         .unwrap();
     assert!(run["cost"].as_f64().unwrap() < ours, "{run}");
 }
+
+#[test]
+fn a_cached_ground_truth_is_reused_only_for_the_same_inputs() {
+    use meshtwin_bench::truth::{TruthSource, ground_truth_cached};
+    use meshtwin_truth::PhysicsOptions;
+    let dir = tempfile::tempdir().unwrap();
+    write_scene(dir.path());
+    let scenario = Scenario::read(&write(dir.path(), "small.scenario.json", SMALL)).unwrap();
+    let cache = dir.path().join("cache");
+    let physics = PhysicsOptions::default();
+    let (first, source) = ground_truth_cached(&scenario, &physics, Some(&cache)).unwrap();
+    assert_eq!(source, TruthSource::Simulated);
+    let file = cache.join("small.truth.json");
+    assert!(file.is_file());
+    // Only the cache file is left in the directory (no temporary file).
+    assert_eq!(std::fs::read_dir(&cache).unwrap().count(), 1);
+    let (again, source) = ground_truth_cached(&scenario, &physics, Some(&cache)).unwrap();
+    assert_eq!(source, TruthSource::Cached);
+    assert_eq!(again.state.vertices, first.state.vertices);
+    assert_eq!(again.before.quantised, first.before.quantised);
+    assert_eq!(again.seconds, first.seconds);
+    // Another shape under the same name is simulated again, and replaces the file.
+    let taller = SMALL.replace("\"height\":0.06", "\"height\":0.08");
+    let other = Scenario::read(&write(dir.path(), "small.scenario.json", &taller)).unwrap();
+    let (moved, source) = ground_truth_cached(&other, &physics, Some(&cache)).unwrap();
+    assert_eq!(source, TruthSource::Simulated);
+    assert_ne!(moved.state.vertices, first.state.vertices);
+    let (_, source) = ground_truth_cached(&other, &physics, Some(&cache)).unwrap();
+    assert_eq!(source, TruthSource::Cached);
+    // Other physics options are other inputs.
+    let heavier = PhysicsOptions {
+        gravity: Some([0.0, 0.0, -9.81]),
+        ..physics
+    };
+    let (_, source) = ground_truth_cached(&other, &heavier, Some(&cache)).unwrap();
+    assert_eq!(source, TruthSource::Simulated);
+    // A damaged file is simulated over.
+    let text = std::fs::read(&file).unwrap();
+    std::fs::write(&file, &text[..text.len() / 2]).unwrap();
+    let (repaired, source) = ground_truth_cached(&other, &heavier, Some(&cache)).unwrap();
+    assert_eq!(source, TruthSource::Simulated);
+    let (cached, source) = ground_truth_cached(&other, &heavier, Some(&cache)).unwrap();
+    assert_eq!(source, TruthSource::Cached);
+    assert_eq!(cached.state.vertices, repaired.state.vertices);
+    // A cache that cannot be written still gives the truth, and says why it was not kept.
+    let blocked = dir.path().join("a-file");
+    std::fs::write(&blocked, "not a directory").unwrap();
+    let (kept, source) = ground_truth_cached(&other, &heavier, Some(&blocked)).unwrap();
+    assert_eq!(kept.state.vertices, repaired.state.vertices);
+    match source {
+        TruthSource::NotCached(why) => assert!(why.contains("a-file"), "{why}"),
+        s => panic!("expected NotCached, got {s:?}"),
+    }
+}

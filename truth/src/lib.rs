@@ -26,3 +26,6 @@ pub use scene::{
     grid_scene, settings_for_shape, simulate,
 };
 pub use solver::{SolveReport, SolverOptions};
+
+/// This crate's version (a cached ground truth is kept per simulator version).
+pub const VERSION: &str = env!("CARGO_PKG_VERSION");

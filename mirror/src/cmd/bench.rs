@@ -37,6 +37,10 @@ pub struct BenchArgs {
     /// Seconds after which a peer run stops (4 s with --quick).
     #[arg(long, default_value_t = 300.0)]
     peer_time_limit: f64,
+    /// Keep each scenario's ground truth in this directory and reuse it while its inputs are
+    /// unchanged (the 10 224-module net's takes hours).
+    #[arg(long)]
+    truth_cache: Option<PathBuf>,
 }
 
 fn default_scenes() -> PathBuf {
@@ -63,6 +67,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         scenarios.retain(|s| args.only.contains(&s.name));
     }
     let mut opts = BenchOptions::new(args.quick);
+    opts.truth_cache = args.truth_cache.clone();
     if !args.no_peer {
         let dir = peer::default_dir();
         let python = match &args.python {
