@@ -277,35 +277,66 @@ impl Problem {
         let lateral_axis = v3(self.member_lateral[member]);
         let cross = e1.cross(&e2);
         let cdot = e1.dot(&e2);
-        for (k, axis, target) in [(0usize, m, rest), (1usize, lateral_axis, 0.0)] {
-            let s = axis.dot(&cross);
-            let denom = s * s + cdot * cdot;
-            let ro = self.row_offset[row + k];
-            let end = self.row_offset[row + k + 1];
+        let s_m = m.dot(&cross);
+        let s_l = lateral_axis.dot(&cross);
+        let (ro, mid, end) = (
+            self.row_offset[row],
+            self.row_offset[row + 1],
+            self.row_offset[row + 2],
+        );
+        if jacobian {
+            // The frame's particles after the joint's three.
+            self.jac[ro + 3..mid].fill([0.0; 3]);
+            self.jac[mid + 3..end].fill([0.0; 3]);
+        }
+        // In-plane: the turn about the member's normal, atan2(m.(e1 x e2), e1.e2), which runs
+        // continuously through a right angle. Lateral: the tilt of the turn out of that plane,
+        // atan2(l.(e1 x e2), hypot(e1.e2, m.(e1 x e2))), measured against the whole in-plane
+        // part of the turn. Measured against e1.e2 alone, it would jump by pi where a joint
+        // bent in plane crosses a right angle with any lateral tilt (e1.e2 changes sign under
+        // a small l.(e1 x e2)), and a squeezed member's kink hit that wall
+        // (docs/stability.md, "contradictory lengths").
+        let h = cdot.hypot(s_m);
+        let [d0, d1] = [s_m * s_m + cdot * cdot, s_l * s_l + h * h];
+        if d0 < 1e-30 {
+            self.r[row] = 0.0;
             if jacobian {
-                // The frame's particles after the joint's three.
-                self.jac[ro + 3..end].fill([0.0; 3]);
+                self.jac[ro..ro + 3].fill([0.0; 3]);
             }
-            if denom < 1e-30 {
-                self.r[row + k] = 0.0;
-                if jacobian {
-                    for j in 0..3 {
-                        self.jac[ro + j] = [0.0; 3];
-                    }
-                }
-                continue;
-            }
-            self.r[row + k] = s.atan2(cdot) - target;
+        } else {
+            self.r[row] = s_m.atan2(cdot) - rest;
             if jacobian {
                 // d atan2(s, c) = (c ds - s dc) / (s^2 + c^2)
-                let ds_de1 = e2.cross(&axis);
-                let ds_de2 = axis.cross(&e1);
-                let g1 = (ds_de1 * cdot - e2 * s) / denom;
-                let g2 = (ds_de2 * cdot - e1 * s) / denom;
+                let g1 = (e2.cross(&m) * cdot - e2 * s_m) / d0;
+                let g2 = (m.cross(&e1) * cdot - e1 * s_m) / d0;
                 self.jac[ro] = arr(-g1);
                 self.jac[ro + 1] = arr(g1 - g2);
                 self.jac[ro + 2] = arr(g2);
-                self.add_frame_gradient(row, member, k == 1, cdot / denom, cross);
+                self.add_frame_gradient(row, false, member, [cdot / d0, 0.0], cross);
+            }
+        }
+        if d1 < 1e-30 {
+            self.r[row + 1] = 0.0;
+            if jacobian {
+                self.jac[mid..mid + 3].fill([0.0; 3]);
+            }
+        } else {
+            self.r[row + 1] = s_l.atan2(h);
+            if jacobian {
+                // d atan2(s_l, h) = (h ds_l - s_l dh) / (s_l^2 + h^2), with
+                // dh = (c dc + s_m ds_m) / h; both ratios are at most 1 (0 where h is).
+                let (qc, qm) = if h > 0.0 {
+                    (cdot / h, s_m / h)
+                } else {
+                    (0.0, 0.0)
+                };
+                let l = lateral_axis;
+                let g1 = (e2.cross(&l) * h - (e2 * qc + e2.cross(&m) * qm) * s_l) / d1;
+                let g2 = (l.cross(&e1) * h - (e1 * qc + m.cross(&e1) * qm) * s_l) / d1;
+                self.jac[mid] = arr(-g1);
+                self.jac[mid + 1] = arr(g1 - g2);
+                self.jac[mid + 2] = arr(g2);
+                self.add_frame_gradient(row, true, member, [-s_l * qm / d1, h / d1], cross);
             }
         }
     }
@@ -408,6 +439,8 @@ mod tests {
             [0.8, -0.04, 0.03],
             [0.1, 0.3, 0.02],
             [-0.2, 0.1, 0.05],
+            // Placed below: a joint bent past a right angle in plane, tilted out of it.
+            [1.0, 0.0, 0.0],
         ];
         for q in pts {
             p.add_particle(q, false);
@@ -456,7 +489,23 @@ mod tests {
             rest: -0.2,
             member: 1,
         });
+        let r5 = p.add_row(t, 1.0, &[2, 3, 6]);
+        p.add_row(t, 1.0, &[2, 3, 6]);
+        p.goals.push(Goal::Bend {
+            row: r5,
+            rest: 1.5,
+            member: 0,
+        });
         p.refresh();
+        // Particle 6 turns the polyline at particle 3 by `turn` about member 0's normal and
+        // tilts it by about `tilt` about its lateral axis (its frame does not depend on 6).
+        let place = |p: &Problem, turn: f64, tilt: f64| -> [f64; 3] {
+            let (m, l) = (v3(p.member_normal[0]), v3(p.member_lateral[0]));
+            let t1 = (v3(p.x[3]) - v3(p.x[2])).normalize();
+            let e2 = t1 * turn.cos() + m.cross(&t1) * turn.sin() + l.cross(&t1) * tilt;
+            arr(v3(p.x[3]) + e2 * 0.2)
+        };
+        p.x[6] = place(&p, 100f64.to_radians(), 0.1);
         p.link_frames();
         assert_eq!(p.particles_of(r4), &[1, 0, 4, 2]);
         // The member's frame is made of its ends and the face around vertex 0: its bend rows
@@ -500,5 +549,20 @@ mod tests {
                 );
             }
         }
+        // The lateral row is continuous where the in-plane turn crosses a right angle (against
+        // e1.e2 alone it jumped there from about 1.2 to 1.9 rad at this tilt).
+        let lateral_at = |turn: f64| {
+            let mut q = p.clone();
+            q.x[6] = place(&q, turn.to_radians(), 0.05);
+            q.evaluate(false);
+            (q.r[r5], q.r[r5 + 1])
+        };
+        let (below, above) = (lateral_at(89.5), lateral_at(90.5));
+        assert!(
+            (above.0 - below.0 - 1f64.to_radians()).abs() < 1e-3,
+            "{below:?} {above:?}"
+        );
+        assert!((above.1 - below.1).abs() < 1e-3, "{below:?} {above:?}");
+        assert!(below.1.abs() < 0.2, "a small tilt reads small: {below:?}");
     }
 }

@@ -355,33 +355,39 @@ impl Problem {
         self.frame_jacobian = fj;
     }
 
-    /// Adds the frame's part of a bend row's gradient: the row is `atan2(a . cross, cdot)` with
-    /// `a` the member's normal (`lateral` false) or lateral axis, so its derivative through
-    /// the frame is `cdot / denom * (d a / d x_q)^T cross` for each frame particle q.
+    /// Adds the frame's part of a bend row's gradient. The bend goal's rows (`row` its
+    /// in-plane row, `row + 1` its lateral one, `lateral` which one this is) depend on the
+    /// frame through `n . cross` and `l . cross` (`n` the member's normal, `l` its lateral
+    /// axis): with `scale` the row's derivatives with respect to those two products, its
+    /// derivative through the frame is
+    /// `scale[0] (d n / d x_q)^T cross + scale[1] (d l / d x_q)^T cross` for each frame
+    /// particle q.
     pub(crate) fn add_frame_gradient(
         &mut self,
         row: usize,
-        member: usize,
         lateral: bool,
-        scale: f64,
+        member: usize,
+        scale: [f64; 2],
         cross: V3,
     ) {
         let Some(links) = self.links.as_ref() else {
             return;
         };
+        // Both rows list the same particles: the slots are the in-plane row's.
         let slot = links.row_slot.get(row).copied().unwrap_or(usize::MAX);
         if slot == usize::MAX || self.frame_jacobian.normal.len() != links.deps.len() {
             return;
         }
-        let blocks = if lateral {
-            &self.frame_jacobian.lateral
-        } else {
-            &self.frame_jacobian.normal
-        };
         let o = self.row_offset[row + usize::from(lateral)];
         let range = links.deps_offset[member]..links.deps_offset[member + 1];
         for (i, k) in range.enumerate() {
-            let g = blocks[k].transpose() * cross * scale;
+            let mut g = V3::zeros();
+            if scale[0] != 0.0 {
+                g += self.frame_jacobian.normal[k].transpose() * cross * scale[0];
+            }
+            if scale[1] != 0.0 {
+                g += self.frame_jacobian.lateral[k].transpose() * cross * scale[1];
+            }
             let pos = links.slots[slot + i];
             let e = &mut self.jac[o + pos];
             e[0] += g.x;

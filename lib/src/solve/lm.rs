@@ -4,7 +4,8 @@
 //! accepted step; linked frames follow every evaluation), assembles
 //! `J^T W J` into the fixed pattern, and solves the damped system with the cached symbolic
 //! Cholesky. The damping follows Nielsen's rule: it shrinks after good steps and grows
-//! (doubling its growth) after rejected ones.
+//! (doubling its growth) after rejected ones. A trust radius caps every particle's move: it
+//! grows after a well-predicted step and shrinks after a rejected or poorly predicted one.
 
 use super::eval::Problem;
 use super::normal::NormalEquations;
@@ -20,8 +21,16 @@ const MAX_LAMBDA: f64 = 1e16;
 /// of the rejected step's length.
 const RADIUS_SHRINK: f64 = 0.5;
 
-/// After an accepted step the trust radius may grow to this multiple of the step's length.
+/// After an accepted step whose decrease the model predicted well (`rho` above
+/// [`RHO_GOOD`]) the trust radius may grow to this multiple of the step's length.
 const RADIUS_GROW: f64 = 2.0;
+
+/// Agreement of actual and predicted decrease above which the trust radius may grow.
+const RHO_GOOD: f64 = 0.75;
+
+/// Agreement below which an accepted step still shrinks the trust radius (to
+/// [`RADIUS_SHRINK`] of its length): the model is poor at that length.
+const RHO_POOR: f64 = 0.25;
 
 pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limits) -> Outcome {
     let mut lambda = 1e-6;
@@ -153,7 +162,16 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
             lambda *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
             lambda = lambda.max(1e-12);
             nu = 2.0;
-            radius = radius.max(RADIUS_GROW * step_norm).min(cap);
+            // The classical trust-region rule: grow after a well-predicted step, shrink after
+            // a poorly predicted one even when it is taken. Regrowing after every accepted
+            // step made the radius climb back to a length the model had just failed at, and
+            // a long valley (a squeezed member's kink in the contradictory lengths) was then
+            // walked as one rejection every other iteration.
+            if rho > RHO_GOOD {
+                radius = radius.max(RADIUS_GROW * step_norm).min(cap);
+            } else if rho < RHO_POOR {
+                radius = (RADIUS_SHRINK * step_norm).max(limits.tolerance);
+            }
             // Frozen frames are refreshed here and define the next iteration's objective; a
             // linked problem is evaluated again only when its last evaluation was at a
             // rejected correction.
