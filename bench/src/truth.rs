@@ -204,6 +204,23 @@ pub fn ground_truth_cached(
     let Some(dir) = dir else {
         return Ok((ground_truth(scenario, physics)?, TruthSource::Simulated));
     };
+    // The scenario's name becomes a file name: one that could leave `dir` is not cached.
+    let plain = !scenario.name.is_empty()
+        && !scenario.name.starts_with('.')
+        && scenario
+            .name
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
+    if !plain {
+        let why = format!(
+            "scenario name {:?} is not a plain file name (letters, digits, '-', '_', '.')",
+            scenario.name
+        );
+        return Ok((
+            ground_truth(scenario, physics)?,
+            TruthSource::NotCached(why),
+        ));
+    }
     let ts = truth_scene(&scenario.scene);
     let settings = settings_pair(scenario, &ts)?;
     let key = CacheKey {

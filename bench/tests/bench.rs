@@ -271,4 +271,13 @@ fn a_cached_ground_truth_is_reused_only_for_the_same_inputs() {
         TruthSource::NotCached(why) => assert!(why.contains("a-file"), "{why}"),
         s => panic!("expected NotCached, got {s:?}"),
     }
+    // A name that would leave the cache directory is not used as a file name.
+    let escaping = SMALL.replace("\"name\":\"small\"", "\"name\":\"../small\"");
+    let sc = Scenario::read(&write(dir.path(), "small.scenario.json", &escaping)).unwrap();
+    let (_, source) = ground_truth_cached(&sc, &physics, Some(&cache)).unwrap();
+    match source {
+        TruthSource::NotCached(why) => assert!(why.contains("../small"), "{why}"),
+        s => panic!("expected NotCached, got {s:?}"),
+    }
+    assert!(!dir.path().join("small.truth.json").exists());
 }
