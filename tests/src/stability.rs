@@ -194,9 +194,10 @@ pub fn cases(large: bool) -> Vec<Case> {
         scene: strip.clone(),
         frame: measure(&strip, &strip_shape).expect("layout"),
         designed: Some(strip_shape),
-        // Found: LM can stall a few micrometres short of the tolerance here; the result
-        // says so, which is what the suite demands.
-        must_converge: false,
+        // Consistent readings. It stalled for a while at 1e-8 m steps along its nearly free
+        // sag mode inside a multiplier round, whose certificate kept failing; the rounds no
+        // longer certify (the physical problem does), and it converges in about 20.
+        must_converge: true,
         budget: 200,
     });
     for (mm, seed) in [(1.0, 1u64), (2.0, 2), (5.0, 3)] {

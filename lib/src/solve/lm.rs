@@ -32,7 +32,12 @@ const RHO_GOOD: f64 = 0.75;
 /// [`RADIUS_SHRINK`] of its length): the model is poor at that length.
 const RHO_POOR: f64 = 0.25;
 
-pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limits) -> Outcome {
+pub(crate) fn solve(
+    p: &mut Problem,
+    normal: &mut NormalEquations,
+    limits: Limits,
+    certify: bool,
+) -> Outcome {
     let mut lambda = 1e-6;
     let mut nu = 2.0;
     let mut iterations = 0;
@@ -182,8 +187,17 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
             evaluated = true;
             assembled = false;
             energy = p.energy();
-            // Undamped enough and tiny: the next, undamped, solve is the certificate.
+            // Undamped enough and tiny: the next, undamped, solve is the certificate (or,
+            // uncertified, the solve ends here).
             if step_norm < limits.tolerance && lambda < 1e-3 {
+                if !certify {
+                    return Outcome {
+                        converged: true,
+                        iterations,
+                        step: step_norm,
+                        energy,
+                    };
+                }
                 certifying = true;
             }
         } else {
@@ -194,6 +208,14 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
             // the undamped step there does. Without this, the damping climbed through a dozen
             // such rejections to 1e13 before the loop stopped.
             if step_norm < limits.tolerance {
+                if !certify {
+                    return Outcome {
+                        converged: true,
+                        iterations,
+                        step: step_norm,
+                        energy,
+                    };
+                }
                 certifying = true;
             } else {
                 radius = (RADIUS_SHRINK * step_norm).max(limits.tolerance);
@@ -204,6 +226,14 @@ pub(crate) fn solve(p: &mut Problem, normal: &mut NormalEquations, limits: Limit
                 break;
             }
         }
+    }
+    if !certify {
+        return Outcome {
+            converged: false,
+            iterations,
+            step: f64::INFINITY,
+            energy,
+        };
     }
     let (step, energy) = super::certify(p, normal);
     Outcome {

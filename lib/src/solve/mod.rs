@@ -137,15 +137,22 @@ fn augmented_lagrangian(
     normal: &mut NormalEquations,
     limits: Limits,
 ) -> Outcome {
-    let inner = |p: &mut Problem, normal: &mut NormalEquations, limits: Limits| match solver {
-        Solver::Fast => lm::solve(p, normal, limits),
-        Solver::Dr => dr::solve(p, normal, limits),
-    };
+    // `certify`: whether the fast solver's result must carry its certificate (an undamped
+    // step below the tolerance at the returned point). A multiplier round's result only
+    // feeds the next round, and the fast solver always ends with the physical problem, whose
+    // own solve certifies: a round ends at its first accepted step below its tolerance, and
+    // saves the certificate's assembly and factorisation.
+    let inner =
+        |p: &mut Problem, normal: &mut NormalEquations, limits: Limits, certify: bool| match solver
+        {
+            Solver::Fast => lm::solve(p, normal, limits, certify),
+            Solver::Dr => dr::solve(p, normal, limits),
+        };
     let stiff: Vec<usize> = (0..p.rows())
         .filter(|&k| p.row_true_weight[k] > p.row_cap[k])
         .collect();
     if stiff.is_empty() {
-        return inner(p, normal, limits);
+        return inner(p, normal, limits, true);
     }
     let mut force = vec![0.0; stiff.len()];
     let warm = p.warm_shift.len() == p.rows() && p.warm_shift.iter().all(|s| s.is_finite());
@@ -171,6 +178,7 @@ fn augmented_lagrangian(
                 max_iterations: budget,
                 tolerance: inner_tolerance,
             },
+            false,
         );
         iterations += o.iterations;
         p.evaluate(false);
@@ -220,6 +228,7 @@ fn augmented_lagrangian(
                 max_iterations: limits.max_iterations - iterations,
                 tolerance: limits.tolerance,
             },
+            true,
         );
         iterations += o.iterations;
         tracing::trace!(
