@@ -191,12 +191,7 @@ pub(crate) fn solve(
             // uncertified, the solve ends here).
             if step_norm < limits.tolerance && lambda < 1e-3 {
                 if !certify {
-                    return Outcome {
-                        converged: true,
-                        iterations,
-                        step: step_norm,
-                        energy,
-                    };
+                    return uncertified(iterations, step_norm, energy);
                 }
                 certifying = true;
             }
@@ -209,12 +204,7 @@ pub(crate) fn solve(
             // such rejections to 1e13 before the loop stopped.
             if step_norm < limits.tolerance {
                 if !certify {
-                    return Outcome {
-                        converged: true,
-                        iterations,
-                        step: step_norm,
-                        energy,
-                    };
+                    return uncertified(iterations, step_norm, energy);
                 }
                 certifying = true;
             } else {
@@ -238,6 +228,17 @@ pub(crate) fn solve(
     let (step, energy) = super::certify(p, normal);
     Outcome {
         converged: step < limits.tolerance,
+        iterations,
+        step,
+        energy,
+    }
+}
+
+/// The end of a solve that need not carry its certificate (a multiplier round): its last step
+/// was below the tolerance.
+fn uncertified(iterations: usize, step: f64, energy: f64) -> Outcome {
+    Outcome {
+        converged: true,
         iterations,
         step,
         energy,
