@@ -7,7 +7,7 @@
 //! Scenarios up to 2 000 modules (`ROD_MAX=N`: N) get the rod ground truth as `meshtwin bench`
 //! makes it (95 % then 100 % of the shape, 2 mm readings), kept in the system's temporary
 //! directory (`meshtwin-speed-cache/`, the same files as `meshtwin bench --truth-cache`; the
-//! net-1k's takes minutes, the net-10k's hours). Larger ones get the readings `measure` gives
+//! net-1k's takes minutes, the net-10k's an hour). Larger ones get the readings `measure` gives
 //! for the designed shape (`displaced`, exact readings): their error column is then against
 //! the designed surface, which is not an equilibrium of the model.
 //!

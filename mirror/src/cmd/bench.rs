@@ -38,7 +38,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 300.0)]
     peer_time_limit: f64,
     /// Keep each scenario's ground truth in this directory and reuse it while its inputs are
-    /// unchanged (the 10 224-module net's takes hours).
+    /// unchanged (the 10 224-module net's took an hour on a 2-core machine).
     #[arg(long)]
     truth_cache: Option<PathBuf>,
 }
