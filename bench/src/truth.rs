@@ -2,7 +2,6 @@
 //! than the reconstruction model, sculpted as a person would and read through the
 //! resistive-ladder model.
 
-use std::io::Write;
 use std::path::Path;
 use std::time::Instant;
 
@@ -265,16 +264,21 @@ pub fn ground_truth_cached(
     Ok((file.truth, source))
 }
 
-/// Writes a cache file whole: a temporary file in `dir`, flushed, then renamed over `path`.
+/// Writes a cache file whole: a temporary file in `dir`, flushed, synced, then renamed over
+/// `path` (dropped, and so removed, on any error).
 fn write_cache(dir: &Path, path: &Path, file: &CacheFile) -> Result<()> {
     let io = |what: &str, e: &dyn std::fmt::Display| {
         BenchError::Io(format!("truth cache {}: {what}: {e}", path.display()))
     };
     std::fs::create_dir_all(dir).map_err(|e| io("creating its directory", &e))?;
-    let mut tmp = tempfile::NamedTempFile::new_in(dir).map_err(|e| io("temporary file", &e))?;
-    serde_json::to_writer(std::io::BufWriter::new(&mut tmp), file)
-        .map_err(|e| io("writing", &e))?;
-    tmp.as_file_mut().flush().map_err(|e| io("writing", &e))?;
+    let tmp = tempfile::NamedTempFile::new_in(dir).map_err(|e| io("temporary file", &e))?;
+    let mut out = std::io::BufWriter::new(tmp);
+    serde_json::to_writer(&mut out, file).map_err(|e| io("writing", &e))?;
+    // The buffer's last flush is checked here: dropping it would discard a failed write and
+    // rename a truncated file into place.
+    let tmp = out
+        .into_inner()
+        .map_err(|e| io("writing", &e.into_error()))?;
     tmp.as_file().sync_all().map_err(|e| io("syncing", &e))?;
     tmp.persist(path).map_err(|e| io("renaming", &e.error))?;
     Ok(())
