@@ -146,9 +146,24 @@ impl Report {
                 Some(e) => format!("{:.1}x at {:.1} mm", e.ratio, e.rms_mm),
                 None => "-".to_string(),
             };
+            // The floor and the model error are flagged when a reference did not converge
+            // (`nc`) or was solved from the scene's start instead of the truth's shape (`s`).
+            let flag = format!(
+                "{}{}",
+                if s.baselines.references_converged {
+                    ""
+                } else {
+                    " nc"
+                },
+                if s.baselines.references_from_truth {
+                    ""
+                } else {
+                    " s"
+                }
+            );
             let _ = writeln!(
                 out,
-                "| {} | {} | {:.1} | {:.2} | {:.1} | {:.1} | {} | {} | {} |",
+                "| {} | {} | {:.1} | {:.2}{flag} | {:.1}{flag} | {:.1} | {} | {} | {} |",
                 s.scenario,
                 s.modules,
                 s.baselines.start_rms_mm,
@@ -160,6 +175,17 @@ impl Report {
                     .map_or("-".to_string(), |b| format!("{:.1}", b as f64 / 1048576.0)),
                 eq(&s.fast_vs_dr),
                 eq(&s.fast_vs_scipy),
+            );
+        }
+        if self
+            .scenarios
+            .iter()
+            .any(|s| !s.baselines.references_converged || !s.baselines.references_from_truth)
+        {
+            let _ = writeln!(out);
+            let _ = writeln!(
+                out,
+                "Floor and model error are measured on reconstructions of the exact and the 2 mm readings refined from the truth's shape; nc: one of them did not converge (not certified); s: the truth was cached without its shape, so they were solved from the scene's start."
             );
         }
         let _ = writeln!(out);

@@ -3,13 +3,14 @@
 
 use std::time::Instant;
 
+use meshtwin::module::{MemberLayout, SegmentKind};
 use meshtwin::{Frame, Geometry, Options, Reconstructor, Solver, Variant};
 use serde::{Deserialize, Serialize};
 
 use crate::alloc;
 use crate::error::{BenchError, Result};
 use crate::scenario::Scenario;
-use crate::truth::GroundTruth;
+use crate::truth::{GroundTruth, TruthState};
 
 /// One measured reconstruction.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -105,7 +106,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Baselines {
     /// The quantisation floor: RMS distance between the converged reconstructions of the exact
-    /// and of the 2 mm readings, mm.
+    /// and of the 2 mm readings, both on the ground truth's branch (see [`baselines`]), mm.
     pub floor_mm: f64,
     /// The model error: the converged reconstruction of the exact readings against the ground
     /// truth, RMS mm (what no solver can remove: the reconstruction model's own simplification).
@@ -118,6 +119,18 @@ pub struct Baselines {
     /// Peak heap of a cold full reconstruction above what was held before it, bytes (`None`
     /// without the counting allocator).
     pub peak_bytes: Option<usize>,
+    /// Whether both reference reconstructions (exact and 2 mm readings) converged: when not,
+    /// the floor and the model error are measured from points the solver did not certify.
+    #[serde(default = "yes")]
+    pub references_converged: bool,
+    /// Whether the references were refined from the truth's own shape (else cold solves from
+    /// the scene's start: a truth cached without its member polylines).
+    #[serde(default)]
+    pub references_from_truth: bool,
+}
+
+fn yes() -> bool {
+    true
 }
 
 /// A reconstructor that has reconstructed `before` with `variant` converged, so that the next
@@ -141,22 +154,41 @@ fn warmed(
 }
 
 /// The floor, the model error and the memory of one scenario.
+///
+/// The floor is meant as the error the 2 mm readings alone cause under a perfect solver, and
+/// the model error as what the model's own simplifications cost: both are measured on the
+/// model equilibrium of the branch the sculpted mesh is on. Where the model has several
+/// equilibria for the same readings (the cylinder: `docs/bench.md`, "Which equilibrium"), a
+/// solve from the scene's start may settle on another one, or not converge, and distances
+/// between branches would say nothing of the readings. So both references (the exact and the
+/// 2 mm readings) are refined from the ground truth's own member centrelines (its
+/// [`TruthState::polylines`], a span of several model pieces split evenly between its
+/// joints). A truth cached without them falls back to cold solves from the scene's start
+/// ([`Baselines::references_from_truth`] says which).
 pub fn baselines(scenario: &Scenario, truth: &GroundTruth) -> Result<Baselines> {
-    let solve = |frame: &Frame| {
+    let solve = |frame: &Frame, start: Option<&Geometry>| {
         let mut r = Reconstructor::new(scenario.scene.clone());
+        if let Some(g) = start {
+            r.warm_start_from(g, Variant::Full);
+        }
         r.solve(frame, &Options::default())
             .map_err(|e| BenchError::reconstruct(&scenario.name, e))
     };
     // The first reconstruction in a process also allocates what then lives as long as the
     // process (one-time statics): measured, 3.6 MiB counted against whichever scenario ran
     // first. One reconstruction before the measured one leaves the peak to what a
-    // reconstruction itself holds; each is cold (a new reconstructor).
-    drop(solve(&truth.state.exact)?);
+    // reconstruction itself holds; each is cold (a new reconstructor) from the scene's start.
+    drop(solve(&truth.state.exact, None)?);
     let base = alloc::current();
     alloc::reset_peak();
-    let exact = solve(&truth.state.exact)?;
+    let cold = solve(&truth.state.exact, None)?;
     let peak_bytes = alloc::peak_above(base);
-    let quantised = solve(&truth.state.quantised)?;
+    let start = truth_start(scenario, &truth.state);
+    let exact = match &start {
+        Some(g) => solve(&truth.state.exact, Some(g))?,
+        None => cold,
+    };
+    let quantised = solve(&truth.state.quantised, start.as_ref())?;
     let (floor, _) = vertex_error(scenario, &quantised.vertices, &exact.vertices);
     let (model_rms, model_max) = vertex_error(scenario, &exact.vertices, &truth.state.vertices);
     let (start_rms, _) = vertex_error(scenario, &scenario.scene.vertices, &truth.state.vertices);
@@ -166,7 +198,80 @@ pub fn baselines(scenario: &Scenario, truth: &GroundTruth) -> Result<Baselines> 
         model_max_mm: model_max * 1e3,
         start_rms_mm: start_rms * 1e3,
         peak_bytes,
+        references_converged: exact.converged && quantised.converged,
+        references_from_truth: start.is_some(),
     })
+}
+
+/// The truth's shape as a starting geometry for the reconstruction model: its vertex centres
+/// and its member centrelines at the model's points (`None` when the truth was cached without
+/// its polylines, or they do not match the scene).
+fn truth_start(scenario: &Scenario, state: &TruthState) -> Option<Geometry> {
+    let scene = &scenario.scene;
+    if state.polylines.len() != scene.edge_count() || state.vertices.len() != scene.vertices.len() {
+        return None;
+    }
+    let members = state
+        .polylines
+        .iter()
+        .zip(&state.exact.edges)
+        .map(|(joints, reading)| {
+            let sensed = reading.as_ref()?.sensed(&scene.module);
+            Some(model_polyline(
+                joints,
+                &scene.module.layout(sensed.spans[0], sensed.spans[1]),
+            ))
+        })
+        .collect::<Option<Vec<_>>>()?;
+    Some(Geometry {
+        format: meshtwin::geometry::GEOMETRY_FORMAT.to_string(),
+        vertices: state.vertices.clone(),
+        members,
+        converged: true,
+        iterations: 0,
+        seconds: 0.0,
+        residuals: Default::default(),
+        terms: Vec::new(),
+        warnings: Vec::new(),
+    })
+}
+
+/// A member's points for `layout` from the truth's six joints: each segment ends at its joint,
+/// a span's pieces split the straight line between the span's two joints evenly.
+fn model_polyline(joints: &[[f64; 3]; 6], layout: &MemberLayout) -> Vec<[f64; 3]> {
+    let lerp = |a: [f64; 3], b: [f64; 3], t: f64| [0, 1, 2].map(|k| a[k] + (b[k] - a[k]) * t);
+    let pieces = |kind| {
+        layout
+            .segments
+            .iter()
+            .filter(|s| s.0 == kind)
+            .count()
+            .max(1) as f64
+    };
+    let (na, nb) = (pieces(SegmentKind::SpanA), pieces(SegmentKind::SpanB));
+    let (mut ia, mut ib, mut past_a) = (0.0, 0.0, false);
+    let mut points = vec![joints[0]];
+    for (kind, _) in &layout.segments {
+        points.push(match kind {
+            SegmentKind::Cylinder if !past_a => joints[1],
+            SegmentKind::Cylinder => joints[5],
+            SegmentKind::SpanA => {
+                past_a = true;
+                ia += 1.0;
+                lerp(joints[1], joints[2], ia / na)
+            }
+            SegmentKind::Guide => {
+                past_a = true;
+                joints[3]
+            }
+            SegmentKind::SpanB => {
+                past_a = true;
+                ib += 1.0;
+                lerp(joints[3], joints[4], ib / nb)
+            }
+        });
+    }
+    points
 }
 
 /// Runs the sweep of one scenario on its 2 mm readings: the fast solver and (where the
@@ -282,4 +387,55 @@ pub fn ratio_at_equal_error(fast: &[&Run], other: &[&Run]) -> Option<(f64, f64)>
     };
     let (tf, to) = (time(fast), time(other));
     (tf.is_finite() && to.is_finite() && tf > 0.0).then_some((level, to / tf))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The truth's six joints become the model's points for one piece per span and for
+    /// several: the joints kept, the extra points evenly between a span's two joints.
+    #[test]
+    fn truth_joints_fill_any_layout() {
+        let joints = [
+            [0.0, 0.0, 0.0],
+            [0.03, 0.0, 0.0],
+            [0.13, 0.01, 0.0],
+            [0.23, 0.01, 0.0],
+            [0.33, 0.0, 0.0],
+            [0.36, 0.0, 0.0],
+        ];
+        let mut p = meshtwin::ModuleParams::default();
+        let one = model_polyline(&joints, &p.layout(0.1, 0.1));
+        assert_eq!(one, joints.to_vec());
+        p.segments = 3;
+        let layout = p.layout(0.1, 0.1);
+        let three = model_polyline(&joints, &layout);
+        assert_eq!(three.len(), layout.point_count());
+        assert_eq!(three.len(), 10);
+        assert_eq!([three[0], three[1]], [joints[0], joints[1]]);
+        assert_eq!([three[4], three[5]], [joints[2], joints[3]]);
+        assert_eq!([three[8], three[9]], [joints[4], joints[5]]);
+        for k in 0..3 {
+            assert!(
+                (three[2][k] - (joints[1][k] + (joints[2][k] - joints[1][k]) / 3.0)).abs() < 1e-15
+            );
+            assert!(
+                (three[7][k] - (joints[3][k] + 2.0 * (joints[4][k] - joints[3][k]) / 3.0)).abs()
+                    < 1e-15
+            );
+        }
+    }
+
+    /// A simulated centreline's model joints are its vertex centres, clamps and guide ends.
+    #[test]
+    fn model_joints_pick_the_clamps_and_the_guide_ends() {
+        let n = 16;
+        let line: Vec<[f64; 3]> = (0..2 * n + 9).map(|i| [i as f64, 0.0, 0.0]).collect();
+        let j = crate::truth::model_joints(&line).unwrap();
+        let x = j.map(|p| p[0] as usize);
+        assert_eq!(x, [0, 1, 1 + n, n + 7, 2 * n + 7, 2 * n + 8]);
+        assert!(crate::truth::model_joints(&line[..10]).is_none());
+        assert!(crate::truth::model_joints(&line[..2 * n + 8]).is_none());
+    }
 }

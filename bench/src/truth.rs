@@ -68,6 +68,25 @@ pub struct TruthState {
     pub converged: bool,
     /// The simulator's largest remaining force, N.
     pub residual_force: f64,
+    /// Each member's simulated centreline at the reconstruction model's six joints (vertex
+    /// centre, cylinder clamp, the guide's two ends, cylinder clamp, vertex centre; see
+    /// [`model_joints`]): a starting point on the truth's own branch. Empty in caches written
+    /// before it was kept.
+    #[serde(default)]
+    pub polylines: Vec<[[f64; 3]; 6]>,
+}
+
+/// A simulated member centreline (`meshtwin_truth::TruthSolution::centrelines`: vertex centre,
+/// the `n + 1` nodes of side a's band midline from its clamp to the guide, five points inside
+/// the guide, side b's `n + 1` nodes from the guide to its clamp, vertex centre) at the
+/// reconstruction model's six joints. `None` for a centreline of another shape.
+pub fn model_joints(centreline: &[[f64; 3]]) -> Option<[[f64; 3]; 6]> {
+    let len = centreline.len();
+    if len < 11 || !(len - 9).is_multiple_of(2) {
+        return None;
+    }
+    let n = (len - 9) / 2;
+    Some([0, 1, 1 + n, n + 7, len - 2, len - 1].map(|i| centreline[i]))
 }
 
 /// A scenario's ground truth: the full shape and, for warm starts, the state just before it.
@@ -144,6 +163,12 @@ fn simulate_settings(
             settings,
             converged: solution.converged,
             residual_force: solution.residual_force,
+            polylines: solution
+                .centrelines
+                .iter()
+                .map(|c| model_joints(c))
+                .collect::<Option<Vec<_>>>()
+                .unwrap_or_default(),
         });
     }
     let state = states.pop().expect("two states");

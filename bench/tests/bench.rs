@@ -94,6 +94,9 @@ fn a_small_sweep_reports_every_solver_variant_and_start() {
     for v in [s.baselines.model_rms_mm, s.baselines.start_rms_mm] {
         assert!(v.is_finite() && v > 0.0, "{:?}", s.baselines);
     }
+    // The references start from the truth's own shape and converge there.
+    assert!(s.baselines.references_from_truth, "{:?}", s.baselines);
+    assert!(s.baselines.references_converged, "{:?}", s.baselines);
     assert!(!get("dr", "full", "cold", 100).converged);
     assert!(!get("fast", "full", "cold", 1).converged);
     // Both solvers reach the common error, so the speed-up is defined.
