@@ -8,6 +8,31 @@ use serde::{Deserialize, Serialize};
 
 use crate::error::{Error, Result};
 
+impl SoftMode {
+    /// Warned when the readings leave more than this much motion of a vertex undetermined,
+    /// mm: ten centimetres, fifty ladder cells. The paper's wall, anchored on three sides,
+    /// leaves about 2 cm at its free edge (a flap its bands see at a tenth of a millimetre per
+    /// millimetre, within its quantisation floor); a cylinder anchored only at its bottom
+    /// twists, and a sheet anchored along one side shears, without any reading changing at
+    /// first order (`docs/bench.md`, "Softest motion").
+    pub const WARN_MM: f64 = 100.0;
+
+    /// The warning this mode calls for, if any.
+    pub fn warning(&self) -> Option<String> {
+        match self.undetermined_mm {
+            Some(mm) if mm <= Self::WARN_MM => None,
+            Some(mm) => Some(format!(
+                "the readings leave the shape undetermined along its softest motion: vertex {} can move {mm:.0} mm along it before any band reading changes by one ladder cell; only the model's physics holds it ({:.1e} J at 10 mm), as where a quad net can shear or twist for want of anchors",
+                self.largest_vertex, self.energy_at_10mm
+            )),
+            None => Some(format!(
+                "the readings leave the shape undetermined along its softest motion: moving vertex {} along it changes no band reading at first order; only the model's physics holds it ({:.1e} J at 10 mm), as where a quad net can shear or twist for want of anchors",
+                self.largest_vertex, self.energy_at_10mm
+            )),
+        }
+    }
+}
+
 /// The format tag of a geometry document.
 pub const GEOMETRY_FORMAT: &str = "meshtwin/geometry@1";
 
@@ -33,6 +58,46 @@ pub struct Residuals {
     /// Largest difference between a member's polyline arc length and its sensed length, in
     /// metres (members without a reading are left out).
     pub max_length_error: f64,
+    /// How far the readings leave the answer undetermined along its softest motion, when
+    /// asked for ([`crate::Options::softest_mode`]).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub softest_mode: Option<SoftMode>,
+}
+
+/// The motion of the free vertices that the reconstruction's energy resists least at the
+/// answer (the smallest eigenvalue of its Gauss-Newton Hessian reduced to the free vertices,
+/// the member points following at their optimum), and how much of it the readings would see.
+///
+/// A quad net of hinged vertices can shear where nothing anchors it: a cylinder anchored
+/// only at its bottom ring twists (`docs/bench.md`, "Which equilibrium") while its members'
+/// lengths and bends change only at second order, so the readings cannot tell the twisted
+/// shape from the untwisted one. `undetermined_mm` says how far.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct SoftMode {
+    /// Energy curvature along the motion scaled to unit Euclidean norm over the free
+    /// vertices, J/m^2.
+    pub stiffness: f64,
+    /// The energy the motion adds when its largest vertex displacement is 10 mm, J.
+    pub energy_at_10mm: f64,
+    /// The vertex that moves most, in scene order.
+    pub largest_vertex: usize,
+    /// Per vertex (scene order; anchored ones zero): the motion's direction, scaled so that
+    /// the largest vertex displacement is 1.
+    pub vertex_motion: Vec<[f64; 3]>,
+    /// The largest change of any band reading (or length reading) per unit of the largest
+    /// vertex displacement along the motion, from the model's own readings of the displaced
+    /// geometry ([`crate::measure::measure`]) at plus and minus 1 mm.
+    pub reading_change_ratio: f64,
+    /// How far the largest vertex can move along the motion before any reading changes by
+    /// one ladder cell ([`crate::sensing::LADDER_RESOLUTION`]), mm; `None` when no reading
+    /// changes at first order (`reading_change_ratio` below 1e-5: what the central difference
+    /// at 1 mm leaves of a second- or third-order change).
+    pub undetermined_mm: Option<f64>,
+    /// Inverse-iteration steps run.
+    pub iterations: usize,
+    /// Whether the inverse iteration converged (otherwise the motion is soft, but perhaps
+    /// not the softest).
+    pub converged: bool,
 }
 
 /// A reconstructed (or predicted) geometry.

@@ -19,11 +19,13 @@ use nalgebra::Vector3;
 
 use crate::error::Result;
 use crate::frame::Frame;
-use crate::geometry::{GEOMETRY_FORMAT, Geometry, Residuals, TermResidual};
+use crate::geometry::{GEOMETRY_FORMAT, Geometry, Residuals, SoftMode, TermResidual};
 use crate::module::{MemberLayout, SegmentKind};
 use crate::scene::{Prior, Scene};
-use crate::sensing::Sensed;
-use crate::solve::{ExportedProblem, Goal, Limits, NormalEquations, Outcome, Problem, Solver};
+use crate::sensing::{LADDER_RESOLUTION, Reading, Sensed};
+use crate::solve::{
+    ExportedProblem, Goal, Limits, NormalEquations, Outcome, Problem, Solver, softest_vertex_motion,
+};
 
 type V3 = Vector3<f64>;
 type Vertices = Vec<[f64; 3]>;
@@ -49,6 +51,9 @@ const BIAS_FACTOR: f64 = 1.0;
 /// How much stiffer than bending (at the scale of a member's pieces) a length row may be before
 /// the solver treats it by the method of multipliers.
 const CAP_RATIO: f64 = 1e4;
+/// A softest motion whose readings change by less than this per unit of vertex motion
+/// changes none at first order (`SoftMode::undetermined_mm` is `None`).
+const FIRST_ORDER_READING: f64 = 1e-5;
 /// Length error beyond which a solve's lengths are reported as inconsistent, metres.
 const INCONSISTENT_LENGTH: f64 = 1e-3;
 
@@ -91,6 +96,11 @@ pub struct Options {
     pub variant: Variant,
     /// How the bend rows' frames follow the particles.
     pub frames: Frames,
+    /// Also compute the answer's softest vertex motion and how far the readings leave it
+    /// undetermined ([`SoftMode`], in [`Residuals::softest_mode`]; full variant only, warned
+    /// beyond [`SoftMode::WARN_MM`]). Off by default: it costs a factorisation and some tens
+    /// of solves.
+    pub softest_mode: bool,
 }
 
 impl Default for Options {
@@ -101,6 +111,7 @@ impl Default for Options {
             max_iterations: 200,
             variant: Variant::Full,
             frames: Frames::Linked,
+            softest_mode: false,
         }
     }
 }
@@ -286,7 +297,7 @@ impl Reconstructor {
             }
             _ => None,
         };
-        let (vertices, members, outcome, problem) = match (warm, options.variant) {
+        let (vertices, members, outcome, mut problem) = match (warm, options.variant) {
             (Some((verts, members)), Variant::Full) => {
                 // Warm: the stiff rows' multipliers start from the last frame's (fast solver).
                 let shift = match options.solver {
@@ -388,6 +399,24 @@ impl Reconstructor {
             let m = self.interpolate(&v, &sensed, &layouts);
             (v, m)
         };
+        if options.softest_mode && all_finite {
+            if options.variant == Variant::Full {
+                residuals.softest_mode = self.softest_mode(&mut problem, &layouts);
+                match &residuals.softest_mode {
+                    Some(mode) => {
+                        if let Some(w) = mode.warning() {
+                            warnings.push(w);
+                        }
+                    }
+                    None => warnings.push(
+                        "the softest mode could not be computed (no free vertex, or the Hessian does not factor)"
+                            .into(),
+                    ),
+                }
+            } else {
+                warnings.push("the softest mode is computed for the full variant only".into());
+            }
+        }
         self.previous = Some((options.variant, vertices.clone(), members.clone()));
         Ok(Geometry {
             format: GEOMETRY_FORMAT.to_string(),
@@ -399,6 +428,87 @@ impl Reconstructor {
             residuals,
             terms,
             warnings,
+        })
+    }
+
+    /// The softest vertex motion of a solved refinement problem and how much the readings
+    /// see of it ([`SoftMode`]); the problem is left at its point.
+    fn softest_mode(
+        &mut self,
+        problem: &mut Problem,
+        layouts: &[MemberLayout],
+    ) -> Option<SoftMode> {
+        let nv = self.scene.vertices.len();
+        let soft = softest_vertex_motion(problem, &mut self.refine_normal)?;
+        let norm = |m: &[f64; 3]| (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
+        let (largest_vertex, largest) = soft.motion[..nv.min(soft.motion.len())]
+            .iter()
+            .enumerate()
+            .map(|(v, m)| (v, norm(m)))
+            .fold((0, 0.0f64), |a, b| if b.1 > a.1 { b } else { a });
+        if !(largest > 0.0 && largest.is_finite() && soft.stiffness.is_finite()) {
+            return None;
+        }
+        // The model's own readings of the answer moved by plus and minus 1 mm at the vertex
+        // that moves most.
+        let scale = 1e-3 / largest;
+        let x0 = problem.x.clone();
+        let mut read = |sign: f64| {
+            for ((x, x0), m) in problem.x.iter_mut().zip(&x0).zip(&soft.motion) {
+                for k in 0..3 {
+                    x[k] = x0[k] + sign * scale * m[k];
+                }
+            }
+            let (vertices, members) = split(problem, layouts, nv);
+            let moved = Geometry {
+                format: GEOMETRY_FORMAT.to_string(),
+                vertices,
+                members,
+                converged: true,
+                iterations: 0,
+                seconds: 0.0,
+                residuals: Residuals::default(),
+                terms: Vec::new(),
+                warnings: Vec::new(),
+            };
+            crate::measure::measure(&self.scene, &moved).ok()
+        };
+        let (plus, minus) = (read(1.0), read(-1.0));
+        problem.x = x0;
+        let (plus, minus) = (plus?, minus?);
+        let mut change = 0.0f64;
+        for (a, b) in plus.edges.iter().zip(&minus.edges) {
+            let values = |r: &Option<Reading>| -> Vec<f64> {
+                match r {
+                    Some(Reading::Length { length }) => vec![*length],
+                    Some(Reading::Bands { outer, inner }) => outer
+                        .iter()
+                        .chain(inner.iter().flatten())
+                        .copied()
+                        .collect(),
+                    None => Vec::new(),
+                }
+            };
+            for (x, y) in values(a).iter().zip(&values(b)) {
+                change = change.max((x - y).abs());
+            }
+        }
+        // Over 2 mm of motion at the largest vertex.
+        let ratio = change / 2e-3;
+        let undetermined_mm = (ratio > FIRST_ORDER_READING && ratio.is_finite())
+            .then(|| LADDER_RESOLUTION / ratio * 1e3);
+        Some(SoftMode {
+            stiffness: soft.stiffness,
+            energy_at_10mm: 0.5 * soft.stiffness * (1e-2 / largest).powi(2),
+            largest_vertex,
+            vertex_motion: soft.motion[..nv]
+                .iter()
+                .map(|m| m.map(|c| c / largest))
+                .collect(),
+            reading_change_ratio: if ratio.is_finite() { ratio } else { 0.0 },
+            undetermined_mm,
+            iterations: soft.iterations,
+            converged: soft.converged,
         })
     }
 

@@ -12,6 +12,10 @@ use serde::{Deserialize, Serialize};
 
 use crate::module::ModuleParams;
 
+/// The band sensors' resolution: one cell of the resistive ladder (the paper's 2 mm over its
+/// 200 mm of travel), metres.
+pub const LADDER_RESOLUTION: f64 = 0.002;
+
 /// One module's reading, as a frame carries it: `{"length": L}` or `{"outer": [a, b]}` with an
 /// optional `"inner": [a, b]`.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]

@@ -43,6 +43,23 @@ fn reconstructs_the_shipped_wall_example() {
 }
 
 #[test]
+fn the_softest_mode_is_written_only_when_asked_for() {
+    let plain = reconstruct_wall(&[]);
+    assert!(plain.residuals.softest_mode.is_none());
+    let asked = reconstruct_wall(&["--softest-mode"]);
+    let mode = asked.residuals.softest_mode.expect("asked for");
+    // The wall is anchored on three sides: its readings pin every motion within 10 cm, and
+    // the answer is the same as without the report.
+    let mm = mode.undetermined_mm.expect("a reading changes");
+    assert!(
+        mm > 0.0 && mm < meshtwin::geometry::SoftMode::WARN_MM,
+        "{mm}"
+    );
+    assert_eq!(mode.vertex_motion.len(), asked.vertices.len());
+    assert_eq!(asked.vertices, plain.vertices);
+}
+
+#[test]
 fn frozen_frames_reconstruct_the_wall_example_to_the_same_shape() {
     let linked = reconstruct_wall(&["--frames", "linked"]);
     let frozen = reconstruct_wall(&["--frames", "frozen"]);

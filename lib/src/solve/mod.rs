@@ -23,6 +23,7 @@ mod factor;
 mod frames;
 mod lm;
 mod normal;
+mod softest;
 
 use std::time::Instant;
 
@@ -31,6 +32,7 @@ use serde::{Deserialize, Serialize};
 pub(crate) use eval::{Goal, MemberFrame, Problem};
 pub use export::{ExportedGoal, ExportedMember, ExportedProblem, PROBLEM_FORMAT};
 pub(crate) use normal::NormalEquations;
+pub(crate) use softest::softest_vertex_motion;
 
 /// Which solver to run.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize, Deserialize)]

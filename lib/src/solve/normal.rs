@@ -303,6 +303,87 @@ impl NormalEquations {
         step
     }
 
+    /// Inverse iteration for the smallest eigenvalue of the assembled matrix reduced to the
+    /// entries `dofs` (its Schur complement there: the other entries follow at their optimum),
+    /// whose inverse is the `dofs` block of the matrix's inverse. Returns the eigenvalue, the
+    /// full vector `H^-1 [lambda x; 0]` (its `dofs` part the unit eigenvector `x`, the rest
+    /// the optimal follow-up), the iterations run and whether the iteration met `tolerance`
+    /// (relative change of the eigenvalue between two steps; where two eigenvalues nearly
+    /// coincide the vector is then some soft motion of their plane). `None` when the matrix does not factor or the
+    /// iteration breaks down.
+    pub fn softest_reduced_mode(
+        &mut self,
+        dofs: &[usize],
+        max_iterations: usize,
+        tolerance: f64,
+    ) -> Option<(f64, Vec<f64>, usize, bool)> {
+        if dofs.is_empty() || dofs.iter().any(|&d| d >= self.n) {
+            return None;
+        }
+        let max_diag = self.gn_diagonal.iter().fold(0.0f64, |m, &d| m.max(d));
+        let eps = (max_diag * 1e-12).max(1e-300);
+        let shift: Vec<(usize, f64)> = self
+            .diag_slot
+            .iter()
+            .flat_map(|s| s.iter().map(|&i| (i, eps)))
+            .collect();
+        let cholesky = self.cholesky.as_mut()?;
+        if !cholesky.factor(&self.values, shift) {
+            return None;
+        }
+        // A fixed start with a part along every direction (no mode is orthogonal to it but by
+        // accident), normalised.
+        let mut x: Vec<f64> = (0..dofs.len())
+            .map(|k| {
+                // A fixed pseudo-random sequence in (-1, 1) (splitmix64).
+                let mut z = (k as u64)
+                    .wrapping_add(1)
+                    .wrapping_mul(0x9E37_79B9_7F4A_7C15);
+                z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+                z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+                z ^= z >> 31;
+                (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+            })
+            .collect();
+        let norm = x.iter().map(|v| v * v).sum::<f64>().sqrt();
+        x.iter_mut().for_each(|v| *v /= norm);
+        let mut full = vec![0.0; self.n];
+        let mut mu = 0.0;
+        let mut last_mu = 0.0;
+        let mut converged = false;
+        let mut iterations = 0;
+        while iterations < max_iterations {
+            iterations += 1;
+            full.iter_mut().for_each(|v| *v = 0.0);
+            for (&d, &v) in dofs.iter().zip(&x) {
+                full[d] = v;
+            }
+            if !cholesky.solve(&mut full) {
+                return None;
+            }
+            let y: Vec<f64> = dofs.iter().map(|&d| full[d]).collect();
+            // Rayleigh quotient of the reduced inverse: 1 / lambda.
+            mu = x.iter().zip(&y).map(|(a, b)| a * b).sum::<f64>();
+            let ny = y.iter().map(|v| v * v).sum::<f64>().sqrt();
+            if !(mu.is_finite() && mu > 0.0 && ny.is_finite() && ny > 0.0) {
+                return None;
+            }
+            x.iter_mut().zip(&y).for_each(|(a, b)| *a = b / ny);
+            // The Rayleigh quotient rises monotonically to 1 / lambda_min, its error shrinking
+            // as (lambda_1 / lambda_2)^(2k): twice as fast as the vector's, which near a
+            // degenerate pair (a symmetric net's) does not settle at all.
+            if (mu - last_mu).abs() < tolerance * mu {
+                converged = true;
+                break;
+            }
+            last_mu = mu;
+        }
+        // The full vector of the last solve belongs to the previous x; scaled by 1 / mu its
+        // dofs part is (to the iteration's accuracy) the eigenvector.
+        full.iter_mut().for_each(|v| *v /= mu);
+        Some((1.0 / mu, full, iterations, converged))
+    }
+
     /// Solves the last factored system for another gradient: `-(H + damping)^-1 g`.
     pub fn resolve(&mut self, gradient: &[f64]) -> Option<Vec<f64>> {
         let cholesky = self.cholesky.as_mut()?;

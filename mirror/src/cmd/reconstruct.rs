@@ -56,6 +56,10 @@ pub struct ReconstructArgs {
     /// cheaper, for near-flat scenes).
     #[arg(long, value_enum, default_value = "linked")]
     pub frames: FramesArg,
+    /// Also report the answer's softest vertex motion and how far the readings leave it
+    /// undetermined (`softest_mode` in the geometry's residuals; warned beyond 10 mm).
+    #[arg(long)]
+    pub softest_mode: bool,
 }
 
 /// How the bend rows' frames follow the particles (`meshtwin::Frames`).
@@ -100,6 +104,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         VariantArg::Full => Variant::Full,
     };
     options.frames = args.frames.into();
+    options.softest_mode = args.softest_mode;
     let geometry = reconstruct(&scene, &frame, &options)
         .with_context(|| format!("reconstructing {}", args.frame.display()))?;
     write_atomic(&args.out, |w| {
@@ -120,6 +125,19 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
         geometry.seconds * 1e3,
         geometry.residuals.max_length_error * 1e3
     );
+    if let Some(mode) = &geometry.residuals.softest_mode {
+        eprintln!(
+            "softest motion: {:.3e} J/m^2, {:.3e} J at 10 mm of vertex {}; readings change {:.3} mm per mm, {}",
+            mode.stiffness,
+            mode.energy_at_10mm,
+            mode.largest_vertex,
+            mode.reading_change_ratio,
+            mode.undetermined_mm.map_or(
+                "no reading changes at first order".to_string(),
+                |mm| format!("{mm:.1} mm undetermined")
+            )
+        );
+    }
     for w in &geometry.warnings {
         eprintln!("warning: {w}");
     }

@@ -1,0 +1,158 @@
+//! The softest-mode report (`Options::softest_mode`): a cylinder anchored only at its bottom
+//! ring twists without its readings seeing it; the paper's wall, anchored on three sides, is
+//! pinned down by its readings.
+//!
+//! Readings come from `measure` of a `displaced` designed surface (not an equilibrium of the
+//! model): the report is about the answer the model gives for them, whatever it is.
+
+use meshtwin::generate::{cylinder, wall};
+use meshtwin::geometry::SoftMode;
+use meshtwin::measure::{displaced, measure};
+use meshtwin::{Geometry, Options, Scene, reconstruct};
+
+fn solve(scene: &Scene, offset: impl Fn([f64; 3]) -> f64, softest_mode: bool) -> Geometry {
+    let target = displaced(scene, offset).unwrap();
+    let frame = measure(scene, &target).unwrap();
+    reconstruct(
+        scene,
+        &frame,
+        &Options {
+            softest_mode,
+            ..Options::default()
+        },
+    )
+    .unwrap()
+}
+
+/// The scene's cylinder as a smooth one: ring members along the circle, the others straight,
+/// every member's points where its layout puts them along its arc.
+fn smooth_cylinder(scene: &Scene, radius: f64) -> Geometry {
+    let p = &scene.module;
+    let members = scene
+        .topology()
+        .edges()
+        .iter()
+        .map(|e| {
+            let [a, b] = e.vertices;
+            let (pa, pb) = (scene.vertices[a], scene.vertices[b]);
+            let ring = (pa[2] - pb[2]).abs() < 1e-9;
+            let ta = pa[1].atan2(pa[0]);
+            let mut turn = pb[1].atan2(pb[0]) - ta;
+            if turn > std::f64::consts::PI {
+                turn -= std::f64::consts::TAU;
+            }
+            if turn < -std::f64::consts::PI {
+                turn += std::f64::consts::TAU;
+            }
+            let arc = if ring {
+                radius * turn.abs()
+            } else {
+                (0..3).map(|k| (pb[k] - pa[k]).powi(2)).sum::<f64>().sqrt()
+            };
+            let point = |f: f64| {
+                if ring {
+                    let t = ta + f * turn;
+                    [radius * t.cos(), radius * t.sin(), pa[2]]
+                } else {
+                    [0, 1, 2].map(|k| pa[k] + f * (pb[k] - pa[k]))
+                }
+            };
+            let span = (arc - p.fixed_length()) / 2.0;
+            let mut along = 0.0;
+            let mut points = vec![point(0.0)];
+            for (_, len) in p.layout(span, span).segments {
+                along += len;
+                points.push(point(along / arc));
+            }
+            points
+        })
+        .collect();
+    Geometry {
+        format: meshtwin::geometry::GEOMETRY_FORMAT.to_string(),
+        vertices: scene.vertices.clone(),
+        members,
+        converged: true,
+        iterations: 0,
+        seconds: 0.0,
+        residuals: Default::default(),
+        terms: Vec::new(),
+        warnings: Vec::new(),
+    }
+}
+
+#[test]
+fn a_cylinder_free_at_its_top_twists_unseen_by_its_readings() {
+    let scene = cylinder(4, 12, 0.6, 0.3).unwrap();
+    let frame = measure(&scene, &smooth_cylinder(&scene, 0.6)).unwrap();
+    let g = reconstruct(
+        &scene,
+        &frame,
+        &Options {
+            softest_mode: true,
+            ..Options::default()
+        },
+    )
+    .unwrap();
+    assert!(g.converged, "{:?}", g.warnings);
+    let mode = g.residuals.softest_mode.as_ref().expect("asked for");
+    assert!(mode.converged, "{mode:?}");
+    assert!(mode.stiffness.is_finite() && mode.stiffness > 0.0);
+    // The anchored ring stays; the motion is a twist: the upper rings turn about the axis.
+    for m in &mode.vertex_motion[..12] {
+        assert_eq!(*m, [0.0; 3]);
+    }
+    let (mut around, mut other) = (0.0, 0.0);
+    for v in 12..48 {
+        let (p, m) = (g.vertices[v], mode.vertex_motion[v]);
+        let r = p[0].hypot(p[1]);
+        let t = [-p[1] / r, p[0] / r, 0.0];
+        let along = m[0] * t[0] + m[1] * t[1];
+        around += along * along;
+        other += m.iter().map(|c| c * c).sum::<f64>() - along * along;
+    }
+    assert!(around > 4.0 * other, "around {around}, other {other}");
+    // The readings hardly see it, and the result says so.
+    assert!(mode.reading_change_ratio < 1e-3, "{mode:?}");
+    assert!(
+        mode.undetermined_mm.is_none_or(|mm| mm > SoftMode::WARN_MM),
+        "{mode:?}"
+    );
+    assert!(
+        g.warnings.iter().any(|w| w.contains("undetermined")),
+        "{:?}",
+        g.warnings
+    );
+}
+
+#[test]
+fn the_anchored_wall_is_pinned_down_by_its_readings() {
+    let scene = wall();
+    let g = solve(
+        &scene,
+        |[x, y, _]| 0.1 * (-((x - 0.75).powi(2) + (y - 0.75).powi(2)) / 0.2).exp(),
+        true,
+    );
+    assert!(g.converged, "{:?}", g.warnings);
+    let mode = g.residuals.softest_mode.as_ref().expect("asked for");
+    let mm = mode.undetermined_mm.expect("the readings see every motion");
+    assert!(
+        mm.is_finite() && mm > 0.0 && mm < SoftMode::WARN_MM,
+        "{mode:?}"
+    );
+    assert!(!g.warnings.iter().any(|w| w.contains("undetermined")));
+    // The direction is scaled to 1 at its largest vertex.
+    let largest = mode.vertex_motion[mode.largest_vertex];
+    let n = largest.iter().map(|c| c * c).sum::<f64>().sqrt();
+    assert!((n - 1.0).abs() < 1e-12, "{n}");
+}
+
+#[test]
+fn the_mode_is_left_out_unless_asked_for() {
+    let scene = wall();
+    let g = solve(&scene, |_| 0.0, false);
+    assert!(g.residuals.softest_mode.is_none());
+    // And the geometry document then carries no such field.
+    let mut out = Vec::new();
+    g.write(&mut out).unwrap();
+    assert!(!String::from_utf8(out).unwrap().contains("softest_mode"));
+}
