@@ -223,17 +223,7 @@ fn truth_start(scenario: &Scenario, state: &TruthState) -> Option<Geometry> {
             ))
         })
         .collect::<Option<Vec<_>>>()?;
-    Some(Geometry {
-        format: meshtwin::geometry::GEOMETRY_FORMAT.to_string(),
-        vertices: state.vertices.clone(),
-        members,
-        converged: true,
-        iterations: 0,
-        seconds: 0.0,
-        residuals: Default::default(),
-        terms: Vec::new(),
-        warnings: Vec::new(),
-    })
+    Some(Geometry::of_shape(state.vertices.clone(), members))
 }
 
 /// A member's points for `layout` from the truth's six joints: each segment ends at its joint,

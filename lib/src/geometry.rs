@@ -127,6 +127,18 @@ pub struct Geometry {
 }
 
 impl Geometry {
+    /// A shape no solve produced (designed, measured, or a solve's answer moved): these
+    /// vertices and member polylines, marked converged, with no iterations and no residuals.
+    pub fn of_shape(vertices: Vec<[f64; 3]>, members: Vec<Vec<[f64; 3]>>) -> Self {
+        Geometry {
+            format: GEOMETRY_FORMAT.to_string(),
+            vertices,
+            members,
+            converged: true,
+            ..Default::default()
+        }
+    }
+
     /// Reads a geometry document and checks its tag and that every number is finite.
     pub fn read(reader: impl Read) -> Result<Self> {
         let geometry: Geometry = crate::format::read_tagged(reader, "geometry", GEOMETRY_FORMAT)?;

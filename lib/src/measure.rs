@@ -161,13 +161,7 @@ pub fn displaced(scene: &Scene, offset: impl Fn([f64; 3]) -> f64) -> Result<Geom
         }
         members.push(pts);
     }
-    Ok(Geometry {
-        format: crate::geometry::GEOMETRY_FORMAT.to_string(),
-        vertices,
-        members,
-        converged: true,
-        ..Default::default()
-    })
+    Ok(Geometry::of_shape(vertices, members))
 }
 
 #[cfg(test)]

@@ -460,18 +460,7 @@ impl Reconstructor {
                 }
             }
             let (vertices, members) = split(problem, layouts, nv);
-            let moved = Geometry {
-                format: GEOMETRY_FORMAT.to_string(),
-                vertices,
-                members,
-                converged: true,
-                iterations: 0,
-                seconds: 0.0,
-                residuals: Residuals::default(),
-                terms: Vec::new(),
-                warnings: Vec::new(),
-            };
-            crate::measure::measure(&self.scene, &moved).ok()
+            crate::measure::measure(&self.scene, &Geometry::of_shape(vertices, members)).ok()
         };
         let (plus, minus) = (read(1.0), read(-1.0));
         problem.x = x0;

@@ -67,17 +67,7 @@ fn smooth_cylinder(scene: &Scene, radius: f64) -> Geometry {
             points
         })
         .collect();
-    Geometry {
-        format: meshtwin::geometry::GEOMETRY_FORMAT.to_string(),
-        vertices: scene.vertices.clone(),
-        members,
-        converged: true,
-        iterations: 0,
-        seconds: 0.0,
-        residuals: Default::default(),
-        terms: Vec::new(),
-        warnings: Vec::new(),
-    }
+    Geometry::of_shape(scene.vertices.clone(), members)
 }
 
 #[test]
