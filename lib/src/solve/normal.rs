@@ -285,14 +285,7 @@ impl NormalEquations {
 
     /// Solves `(H + lambda diag(H) + eps I) dx = -g`; `None` when the factorisation fails.
     pub fn solve_step(&mut self, lambda: f64) -> Option<Vec<f64>> {
-        let max_diag = self.gn_diagonal.iter().fold(0.0f64, |m, &d| m.max(d));
-        let eps = (max_diag * 1e-12).max(1e-300);
-        let gn = &self.gn_diagonal;
-        let shift = self.diag_slot.iter().enumerate().flat_map(|(j, s)| {
-            s.iter()
-                .enumerate()
-                .map(move |(c, &i)| (i, lambda * gn[3 * j + c] + eps))
-        });
+        let shift = diagonal_shift(&self.diag_slot, &self.gn_diagonal, lambda);
         let cholesky = self.cholesky.as_mut()?;
         if !cholesky.factor(&self.values, shift) {
             return None;
@@ -303,14 +296,15 @@ impl NormalEquations {
         step
     }
 
-    /// Inverse iteration for the smallest eigenvalue of the assembled matrix reduced to the
-    /// entries `dofs` (its Schur complement there: the other entries follow at their optimum),
-    /// whose inverse is the `dofs` block of the matrix's inverse. Returns the eigenvalue, the
-    /// full vector `H^-1 [lambda x; 0]` (its `dofs` part the unit eigenvector `x`, the rest
-    /// the optimal follow-up), the iterations run and whether the iteration met `tolerance`
-    /// (relative change of the eigenvalue between two steps; where two eigenvalues nearly
-    /// coincide the vector is then some soft motion of their plane). `None` when the matrix does not factor or the
-    /// iteration breaks down.
+    /// Inverse iteration for the smallest eigenvalue of the assembled matrix (plus the same
+    /// `eps I` as [`NormalEquations::solve_step`]) reduced to the entries `dofs` (its Schur
+    /// complement there: the other entries follow at their optimum), whose inverse is the
+    /// `dofs` block of the matrix's inverse. Returns the eigenvalue, the full vector
+    /// `H^-1 [lambda x; 0]` (its `dofs` part the unit eigenvector `x`, the rest the optimal
+    /// follow-up), the iterations run and whether the iteration met `tolerance` (relative
+    /// change of the eigenvalue between two steps; where two eigenvalues nearly coincide the
+    /// vector is then some soft motion of their plane). `None` when the matrix does not factor
+    /// or the iteration breaks down.
     pub fn softest_reduced_mode(
         &mut self,
         dofs: &[usize],
@@ -320,19 +314,14 @@ impl NormalEquations {
         if dofs.is_empty() || dofs.iter().any(|&d| d >= self.n) {
             return None;
         }
-        let max_diag = self.gn_diagonal.iter().fold(0.0f64, |m, &d| m.max(d));
-        let eps = (max_diag * 1e-12).max(1e-300);
-        let shift: Vec<(usize, f64)> = self
-            .diag_slot
-            .iter()
-            .flat_map(|s| s.iter().map(|&i| (i, eps)))
-            .collect();
+        let shift = diagonal_shift(&self.diag_slot, &self.gn_diagonal, 0.0);
         let cholesky = self.cholesky.as_mut()?;
         if !cholesky.factor(&self.values, shift) {
             return None;
         }
         // A fixed start with a part along every direction (no mode is orthogonal to it but by
-        // accident), normalised.
+        // accident), normalised; fixed so that a report is reproducible (the library has no
+        // random number crate, and a hash of the index serves).
         let mut x: Vec<f64> = (0..dofs.len())
             .map(|k| {
                 // A fixed pseudo-random sequence in (-1, 1) (splitmix64).
@@ -390,4 +379,21 @@ impl NormalEquations {
         let mut rhs: Vec<f64> = gradient.iter().map(|g| -g).collect();
         cholesky.solve(&mut rhs).then_some(rhs)
     }
+}
+
+/// The diagonal damping of a factorisation: `lambda diag(H) + eps` on each unknown's three
+/// diagonal entries (`diag` the Gauss-Newton diagonal), `eps` a 1e-12 of the largest of them,
+/// so that an exact zero-energy direction still factors.
+fn diagonal_shift<'a>(
+    diag_slot: &'a [[usize; 3]],
+    diag: &'a [f64],
+    lambda: f64,
+) -> impl Iterator<Item = (usize, f64)> + 'a {
+    let max_diag = diag.iter().fold(0.0f64, |m, &d| m.max(d));
+    let eps = (max_diag * 1e-12).max(1e-300);
+    diag_slot.iter().enumerate().flat_map(move |(j, s)| {
+        s.iter()
+            .enumerate()
+            .map(move |(c, &i)| (i, lambda * diag[3 * j + c] + eps))
+    })
 }
