@@ -105,11 +105,12 @@ fn median(mut v: Vec<f64>) -> f64 {
 /// Per-scenario figures beside the runs.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Baselines {
-    /// The quantisation floor: RMS distance between the converged reconstructions of the exact
-    /// and of the 2 mm readings, both on the ground truth's branch (see [`baselines`]), mm.
+    /// The quantisation floor: RMS distance between the reconstructions of the exact and of
+    /// the 2 mm readings, both refined from the ground truth's shape (see [`baselines`];
+    /// certified when [`Baselines::references_converged`]), mm.
     pub floor_mm: f64,
-    /// The model error: the converged reconstruction of the exact readings against the ground
-    /// truth, RMS mm (what no solver can remove: the reconstruction model's own simplification).
+    /// The model error: the reconstruction of the exact readings against the ground truth,
+    /// RMS mm (what no solver can remove: the reconstruction model's own simplification).
     pub model_rms_mm: f64,
     /// As `model_rms_mm`, the largest vertex, mm.
     pub model_max_mm: f64,
@@ -129,6 +130,7 @@ pub struct Baselines {
     pub references_from_truth: bool,
 }
 
+/// Reports written before the field existed measured converged references only.
 fn yes() -> bool {
     true
 }
