@@ -130,7 +130,7 @@ pub struct Baselines {
     pub references_from_truth: bool,
 }
 
-/// Reports written before the field existed measured converged references only.
+/// Reports written before the field existed did not record it: read unflagged, as they were shown.
 fn yes() -> bool {
     true
 }
