@@ -78,3 +78,47 @@ fn ten_thousand_modules_end_finite_and_bounded() {
     assert!(o.geometry.iterations <= 2 * case.budget + 2);
     assert!(o.geometry.converged || !o.geometry.warnings.is_empty());
 }
+
+#[test]
+fn mechanisms_are_flagged_not_hidden() {
+    // A net of hinged vertices anchored along one side only can shear in its plane without
+    // any member changing length or bend (the paper: quad meshes are susceptible to shearing
+    // unless their boundaries are anchored). Its readings cannot fix that motion, and the
+    // result says so when asked; the same net anchored on three sides is pinned down.
+    use meshtwin::generate::{Grid, Sides};
+    use meshtwin::measure::{displaced, measure};
+    use meshtwin::{Options, reconstruct};
+    let options = Options {
+        softest_mode: true,
+        ..Options::default()
+    };
+    for (sides, free) in [
+        (
+            Sides {
+                left: true,
+                ..Sides::default()
+            },
+            true,
+        ),
+        (Sides::WALL, false),
+    ] {
+        let scene = Grid::new(7, 7, 0.3, sides).build().unwrap();
+        let shape = displaced(&scene, |[x, y, _]| {
+            0.08 * (std::f64::consts::PI * x / 1.8).sin() * (std::f64::consts::PI * y / 1.8).sin()
+        })
+        .unwrap();
+        let g = reconstruct(&scene, &measure(&scene, &shape).unwrap(), &options).unwrap();
+        // The shear is nearly free for the solver too: the one-side net need not converge,
+        // but must say so.
+        assert!(all_finite(&g), "{sides:?}");
+        assert!(
+            g.converged || g.warnings.iter().any(|w| w.contains("not converged")),
+            "{sides:?}: {:?}",
+            g.warnings
+        );
+        assert!(free || g.converged, "{sides:?}: {:?}", g.warnings);
+        let mode = g.residuals.softest_mode.as_ref().expect("asked for");
+        let flagged = g.warnings.iter().any(|w| w.contains("undetermined"));
+        assert_eq!(flagged, free, "{sides:?}: {mode:?}");
+    }
+}
