@@ -278,7 +278,10 @@ pub(crate) fn certify(problem: &mut Problem, normal: &mut NormalEquations) -> (f
     for tension_only in [false, true] {
         normal.assemble_with(problem, tension_only);
         if let Some(step) = normal.solve_step(0.0) {
-            normal.assemble_with(problem, false);
+            // Leave the full Hessian assembled; it already is unless its positive part was.
+            if tension_only {
+                normal.assemble_with(problem, false);
+            }
             return (max_block_norm(&step), energy);
         }
     }

@@ -53,7 +53,10 @@ pub(crate) fn softest_vertex_motion(
         if let Some((stiffness, full, iterations, converged)) =
             normal.softest_reduced_mode(&dofs, MAX_ITERATIONS, TOLERANCE)
         {
-            normal.assemble_with(problem, false);
+            // Leave the full Hessian assembled; it already is unless its positive part was.
+            if tension_only {
+                normal.assemble_with(problem, false);
+            }
             let motion = problem
                 .unknown
                 .iter()
