@@ -630,17 +630,11 @@ impl Reconstructor {
                             particles: vec![a, v, b],
                             vertices: [v, v],
                         });
-                        let row = prob.add_row(bias, w, &[a, v, b]);
                         // The line's in-surface turn at the vertex, held weakly: the cylinder is
                         // an axle, but with frames that follow the vertices a free in-surface
                         // turn lets the surface tilt a normal instead of bending the line.
                         let lateral = if linked { LATERAL_BIAS * w } else { 0.0 };
-                        prob.add_row(bias, lateral, &[a, v, b]);
-                        prob.goals.push(Goal::Bend {
-                            row,
-                            rest: end1 + start2,
-                            member,
-                        });
+                        prob.add_bend(bias, [w, lateral], &[a, v, b], end1 + start2, member);
                     }
                 }
             }
@@ -803,13 +797,7 @@ impl Reconstructor {
                 }
                 let w = p.bending_stiffness / voronoi;
                 let tri = [parts[j - 1], parts[j], parts[j + 1]];
-                let row = prob.add_row(term, w, &tri);
-                prob.add_row(term, w * p.lateral_ratio, &tri);
-                prob.goals.push(Goal::Bend {
-                    row,
-                    rest: angles[j - 1],
-                    member,
-                });
+                prob.add_bend(term, [w, w * p.lateral_ratio], &tri, angles[j - 1], member);
             }
         }
         prob.max_step = 0.5

@@ -178,6 +178,24 @@ impl Problem {
         self.row_term.len() - 1
     }
 
+    /// Adds a bend goal over the joint `[prev, mid, next]` of `member`'s polyline: its
+    /// in-plane row (weight `weights[0]`, rest angle `rest`) and right after it its lateral
+    /// row (weight `weights[1]`, rest 0) over the same particles, which evaluation and
+    /// assembly read as a pair. Returns the in-plane row's index.
+    pub fn add_bend(
+        &mut self,
+        term: usize,
+        weights: [f64; 2],
+        joint: &[usize],
+        rest: f64,
+        member: usize,
+    ) -> usize {
+        let row = self.add_row(term, weights[0], joint);
+        self.add_row(term, weights[1], joint);
+        self.goals.push(Goal::Bend { row, rest, member });
+        row
+    }
+
     /// Number of rows.
     pub fn rows(&self) -> usize {
         self.row_term.len()
@@ -455,13 +473,7 @@ mod tests {
         let t = p.term("t");
         let r0 = p.add_row(t, 1.0, &[0, 2]);
         p.goals.push(Goal::Distance { row: r0, rest: 0.4 });
-        let r1 = p.add_row(t, 1.0, &[1, 2, 3]);
-        p.add_row(t, 1.0, &[1, 2, 3]);
-        p.goals.push(Goal::Bend {
-            row: r1,
-            rest: 0.1,
-            member: 0,
-        });
+        let r1 = p.add_bend(t, [1.0, 1.0], &[1, 2, 3], 0.1, 0);
         let r2 = p.add_row(t, 1.0, &[0, 1, 4, 5]);
         for _ in 1..4 {
             p.add_row(t, 1.0, &[0, 1, 4, 5]);
@@ -482,20 +494,8 @@ mod tests {
             particles: vec![1, 0, 4],
             vertices: [0, 0],
         });
-        let r4 = p.add_row(t, 1.0, &[1, 0, 4]);
-        p.add_row(t, 1.0, &[1, 0, 4]);
-        p.goals.push(Goal::Bend {
-            row: r4,
-            rest: -0.2,
-            member: 1,
-        });
-        let r5 = p.add_row(t, 1.0, &[2, 3, 6]);
-        p.add_row(t, 1.0, &[2, 3, 6]);
-        p.goals.push(Goal::Bend {
-            row: r5,
-            rest: 1.5,
-            member: 0,
-        });
+        let r4 = p.add_bend(t, [1.0, 1.0], &[1, 0, 4], -0.2, 1);
+        let r5 = p.add_bend(t, [1.0, 1.0], &[2, 3, 6], 1.5, 0);
         p.refresh();
         // Particle 6 turns the polyline at particle 3 by `turn` about member 0's normal and
         // tilts it by about `tilt` about its lateral axis (its frame does not depend on 6).

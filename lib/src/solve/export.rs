@@ -209,13 +209,7 @@ impl ExportedProblem {
                     if !ok(particles) || *member >= self.members.len() {
                         return None;
                     }
-                    let row = prob.add_row(term, *weight, particles);
-                    prob.add_row(term, *lateral_weight, particles);
-                    prob.goals.push(Goal::Bend {
-                        row,
-                        rest: *rest,
-                        member: *member,
-                    });
+                    prob.add_bend(term, [*weight, *lateral_weight], particles, *rest, *member);
                 }
                 ExportedGoal::Coplanar {
                     particles,
