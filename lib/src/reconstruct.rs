@@ -325,6 +325,8 @@ impl Reconstructor {
                     terms.extend(coarse.term_names.iter().map(|s| s.to_string()));
                     (verts, members, coarse_outcome, coarse)
                 } else {
+                    // Its rows and frames are not needed beside the refinement's.
+                    drop(coarse);
                     let (prob, outcome) = self.refine(
                         &verts,
                         &members,

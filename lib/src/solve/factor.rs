@@ -9,14 +9,22 @@
 //! once, the pattern is permuted into the triangle the chosen factorisation reads, and each
 //! factorisation gathers the values through a precomputed slot map into buffers that live as
 //! long as the pattern.
+//!
+//! The normal equations come in dense 3 x 3 blocks (one per particle pair). Their
+//! minimum-degree order is found on the block pattern and kept block-wise (a ninth of the
+//! scalar analysis's work; the scalar analysis's own supervariables are these blocks), and
+//! the supernodal factorisation is then always chosen: faer's flop-ratio rule picked the
+//! simplicial one for the wall's refinement in that order, 40 % slower per iteration.
 
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
+use faer::perm::PermRef;
+use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::{
-    SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering, factorize_symbolic_cholesky,
-    simplicial, supernodal,
+    CholeskySymbolicParams, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
+    factorize_symbolic_cholesky, simplicial, supernodal,
 };
-use faer::sparse::{SparseColMatRef, SymbolicSparseColMat, SymbolicSparseColMatRef};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
 /// A symmetric pattern's Cholesky factorisation, symbolic part computed once.
@@ -31,7 +39,7 @@ pub(crate) struct Cholesky {
     col_ptr: Vec<usize>,
     row_idx: Vec<usize>,
     /// For each entry of the original upper-triangular values, its slot in the permuted ones.
-    slot: Vec<usize>,
+    slot: Vec<u32>,
     /// The permuted values, the factor's values and the workspace, reused.
     values: Vec<f64>,
     factor: Vec<f64>,
@@ -42,20 +50,92 @@ pub(crate) struct Cholesky {
     factored: bool,
 }
 
+/// The minimum-degree order of the block pattern of a scalar pattern made of dense
+/// `block x block` blocks, expanded to the scalars (forward and inverse); `None` when the
+/// pattern is not block-dense or faer cannot order it.
+fn block_order(
+    n: usize,
+    col_ptr: &[usize],
+    row_idx: &[usize],
+    block: usize,
+) -> Option<(Vec<usize>, Vec<usize>)> {
+    let nb = n / block;
+    // Block column J is read off scalar column block J + block - 1, which holds every row of
+    // the blocks I <= J; the first row of each block names it.
+    let mut bp = Vec::with_capacity(nb + 1);
+    let mut bi = Vec::new();
+    bp.push(0);
+    for j in 0..nb {
+        let c = block * j + block - 1;
+        let rows = &row_idx[col_ptr[c]..col_ptr[c + 1]];
+        if !rows.len().is_multiple_of(block) {
+            return None;
+        }
+        for chunk in rows.chunks(block) {
+            let b = chunk[0] / block;
+            if chunk.iter().enumerate().any(|(k, &r)| r != block * b + k) || b > j {
+                return None;
+            }
+            bi.push(b);
+        }
+        bp.push(bi.len());
+    }
+    let blocks = SymbolicSparseColMatRef::new_checked(nb, nb, &bp, None, &bi);
+    let analysed = factorize_symbolic_cholesky(
+        blocks,
+        Side::Upper,
+        SymmetricOrdering::Amd,
+        Default::default(),
+    )
+    .ok()?;
+    let fwd_blocks: Vec<usize> = match analysed.perm() {
+        Some(perm) => perm.arrays().0.to_vec(),
+        None => (0..nb).collect(),
+    };
+    let fwd: Vec<usize> = fwd_blocks
+        .iter()
+        .flat_map(|&b| (0..block).map(move |k| block * b + k))
+        .collect();
+    let mut inv = vec![0; n];
+    for (k, &i) in fwd.iter().enumerate() {
+        inv[i] = k;
+    }
+    Some((fwd, inv))
+}
+
 impl Cholesky {
     /// The symbolic factorisation of the upper-triangular pattern `(col_ptr, row_idx)` of an
     /// `n x n` symmetric matrix (rows sorted within each column); `None` when faer cannot
-    /// analyse it.
-    pub fn new(n: usize, col_ptr: &[usize], row_idx: &[usize]) -> Option<Self> {
-        let pattern =
-            SymbolicSparseColMat::new_checked(n, n, col_ptr.to_vec(), None, row_idx.to_vec());
-        let ordered = factorize_symbolic_cholesky(
-            pattern.as_ref(),
-            Side::Upper,
-            SymmetricOrdering::Amd,
-            Default::default(),
-        )
-        .ok()?;
+    /// analyse it. With `block > 1` the unknowns come in dense blocks of `block` consecutive
+    /// indices (every entry of a block pair present, as in the normal equations' 3 x 3
+    /// blocks): the minimum-degree order is then found on the blocks and kept block-wise,
+    /// which is the order the scalar analysis finds up to ties (its supervariables are the
+    /// blocks) at a ninth of its work and memory (180 MB at 10 224 modules).
+    pub fn new(n: usize, col_ptr: &[usize], row_idx: &[usize], block: usize) -> Option<Self> {
+        // The slot map is kept in 32 bits: a pattern with more entries would not fit in
+        // memory with its factor anyway.
+        if row_idx.len() >= u32::MAX as usize || col_ptr.len() != n + 1 {
+            return None;
+        }
+        let pattern = SymbolicSparseColMatRef::new_checked(n, n, col_ptr, None, row_idx);
+        let block_order = (block > 1 && n.is_multiple_of(block))
+            .then(|| block_order(n, col_ptr, row_idx, block))
+            .flatten();
+        let ordering = match &block_order {
+            Some((fwd, inv)) => SymmetricOrdering::Custom(PermRef::new_checked(fwd, inv, n)),
+            None => SymmetricOrdering::Amd,
+        };
+        let params = CholeskySymbolicParams {
+            supernodal_flop_ratio_threshold: if block_order.is_some() {
+                SupernodalThreshold::FORCE_SUPERNODAL
+            } else {
+                SupernodalThreshold::AUTO
+            },
+            ..Default::default()
+        };
+        let ordered = factorize_symbolic_cholesky(pattern, Side::Upper, ordering, params).ok()?;
+        let blocked = block_order.is_some();
+        drop(block_order);
         let (fwd, inv) = match ordered.perm() {
             Some(perm) => {
                 let (f, i) = perm.arrays();
@@ -63,33 +143,52 @@ impl Cholesky {
             }
             None => ((0..n).collect(), (0..n).collect()),
         };
-        // Entry (i, j) of the original matrix is entry (inv[i], inv[j]) of the permuted one.
+        // Entry (i, j) of the original matrix is entry (inv[i], inv[j]) of the permuted one,
+        // stored in column `lo` (lower triangle) or `hi` (upper). Placed by counting per
+        // column, then each column's rows sorted: 16 bytes per entry at the peak (a sorted
+        // list of (column, row, slot) triples took 40, 150 MB at 10 224 modules).
         let permuted = |lower: bool| {
-            let mut entries: Vec<(usize, usize, usize)> = Vec::with_capacity(row_idx.len());
-            for j in 0..n {
-                for (k, &i) in row_idx
-                    .iter()
-                    .enumerate()
-                    .take(col_ptr[j + 1])
-                    .skip(col_ptr[j])
-                {
-                    let (a, b) = (inv[i], inv[j]);
-                    let (lo, hi) = (a.min(b), a.max(b));
-                    // (column, row, original slot)
-                    entries.push(if lower { (lo, hi, k) } else { (hi, lo, k) });
-                }
-            }
-            entries.sort_unstable();
+            let place = |i: usize, j: usize| {
+                let (a, b) = (inv[i], inv[j]);
+                let (lo, hi) = (a.min(b), a.max(b));
+                if lower { (lo, hi) } else { (hi, lo) }
+            };
+            let nnz = row_idx.len();
             let mut cp = vec![0usize; n + 1];
-            let mut ri = Vec::with_capacity(entries.len());
-            let mut slot = vec![0usize; entries.len()];
-            for (pos, &(c, r, k)) in entries.iter().enumerate() {
-                cp[c + 1] += 1;
-                ri.push(r);
-                slot[k] = pos;
+            for j in 0..n {
+                for &i in &row_idx[col_ptr[j]..col_ptr[j + 1]] {
+                    cp[place(i, j).0 + 1] += 1;
+                }
             }
             for c in 0..n {
                 cp[c + 1] += cp[c];
+            }
+            let mut next = cp.clone();
+            let mut ri = vec![0usize; nnz];
+            // The original slot of each permuted position.
+            let mut origin = vec![0u32; nnz];
+            for j in 0..n {
+                for k in col_ptr[j]..col_ptr[j + 1] {
+                    let (c, r) = place(row_idx[k], j);
+                    ri[next[c]] = r;
+                    origin[next[c]] = k as u32;
+                    next[c] += 1;
+                }
+            }
+            let mut column: Vec<(usize, u32)> = Vec::new();
+            for c in 0..n {
+                let (start, end) = (cp[c], cp[c + 1]);
+                column.clear();
+                column.extend((start..end).map(|p| (ri[p], origin[p])));
+                column.sort_unstable();
+                for (p, &(r, k)) in (start..end).zip(&column) {
+                    ri[p] = r;
+                    origin[p] = k;
+                }
+            }
+            let mut slot = vec![0u32; nnz];
+            for (p, &k) in origin.iter().enumerate() {
+                slot[k as usize] = p as u32;
             }
             (cp, ri, slot)
         };
@@ -113,6 +212,14 @@ impl Cholesky {
         let (col_ptr, row_idx, slot) = permuted(side == Side::Lower);
         let scratch = MemBuffer::try_new(req).ok()?;
         let symbolic = ordered;
+        tracing::debug!(
+            n,
+            entries = row_idx.len(),
+            factor_values = symbolic.len_val(),
+            block_order = blocked,
+            supernodal = matches!(symbolic.raw(), SymbolicCholeskyRaw::Supernodal(_)),
+            "cholesky pattern"
+        );
         Some(Self {
             n,
             factor: vec![0.0; symbolic.len_val()],
@@ -141,11 +248,11 @@ impl Cholesky {
             return false;
         }
         for (&s, &v) in self.slot.iter().zip(upper_values) {
-            self.values[s] = v;
+            self.values[s as usize] = v;
         }
         for (k, add) in shift {
             match self.slot.get(k) {
-                Some(&s) => self.values[s] += add,
+                Some(&s) => self.values[s as usize] += add,
                 None => return false,
             }
         }
@@ -265,37 +372,75 @@ mod tests {
         y
     }
 
+    /// Factors and solves `grid(side, reach, block)` analysed with `analysis_block`; the
+    /// residual of the solution in the original order, and whether faer's supernodal
+    /// factorisation was used.
+    fn solve_grid(side: usize, reach: usize, block: usize, analysis_block: usize) -> (f64, bool) {
+        let (n, col_ptr, row_idx, values) = grid(side, reach, block);
+        let mut c = Cholesky::new(n, &col_ptr, &row_idx, analysis_block).expect("analysed");
+        let supernodal = matches!(c.symbolic.raw(), SymbolicCholeskyRaw::Supernodal(_));
+        assert!(c.factor(&values, []), "side {side}: factored");
+        let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
+        let mut x = b.clone();
+        assert!(c.solve(&mut x));
+        let r = multiply(n, &col_ptr, &row_idx, &values, &x);
+        let err = r
+            .iter()
+            .zip(&b)
+            .map(|(a, b)| (a - b).abs())
+            .fold(0.0, f64::max);
+        (err, supernodal)
+    }
+
     #[test]
     fn solves_small_and_large_patterns_in_the_original_order() {
         let mut kinds = Vec::new();
         for (side, reach, block) in [(3, 1, 1), (12, 1, 1), (40, 1, 1), (4, 2, 3), (16, 2, 3)] {
-            let (n, col_ptr, row_idx, values) = grid(side, reach, block);
-            let mut c = Cholesky::new(n, &col_ptr, &row_idx).expect("analysed");
-            kinds.push(matches!(
-                c.symbolic.raw(),
-                SymbolicCholeskyRaw::Supernodal(_)
-            ));
-            assert!(c.factor(&values, []), "side {side}: factored");
-            let b: Vec<f64> = (0..n).map(|i| (i as f64 * 0.37).sin()).collect();
-            let mut x = b.clone();
-            assert!(c.solve(&mut x));
-            let r = multiply(n, &col_ptr, &row_idx, &values, &x);
-            let err = r
-                .iter()
-                .zip(&b)
-                .map(|(a, b)| (a - b).abs())
-                .fold(0.0, f64::max);
+            let (err, supernodal) = solve_grid(side, reach, block, 1);
             assert!(err < 1e-10, "side {side}: residual {err}");
+            kinds.push(supernodal);
         }
         assert!(kinds.contains(&true), "a supernodal case: {kinds:?}");
         assert!(kinds.contains(&false), "a simplicial case: {kinds:?}");
+    }
+
+    /// A pattern of dense 3 x 3 blocks analysed block-wise: the order keeps each block's
+    /// three unknowns together and in sequence, the factorisation is supernodal, and the
+    /// solution is the same system's.
+    #[test]
+    fn block_patterns_are_ordered_by_blocks() {
+        for side in [2, 5, 16] {
+            let (n, col_ptr, row_idx, _) = grid(side, 2, 3);
+            let (fwd, inv) = block_order(n, &col_ptr, &row_idx, 3).expect("block-dense");
+            for k in 0..n / 3 {
+                let b = fwd[3 * k];
+                assert_eq!(b % 3, 0, "side {side}: a block starts a triple");
+                assert_eq!([fwd[3 * k + 1], fwd[3 * k + 2]], [b + 1, b + 2]);
+            }
+            assert!(fwd.iter().enumerate().all(|(k, &i)| inv[i] == k));
+            let (err, supernodal) = solve_grid(side, 2, 3, 3);
+            assert!(err < 1e-10, "side {side}: residual {err}");
+            assert!(supernodal, "side {side}: supernodal");
+        }
+    }
+
+    /// A pattern that is not made of dense blocks is not ordered block-wise: faer's own
+    /// analysis runs, and the system is still solved.
+    #[test]
+    fn a_pattern_without_blocks_falls_back_to_scalar_order() {
+        // 12 x 12 nodes of one unknown: 144 unknowns, divisible by 3 but not block-dense.
+        let (n, col_ptr, row_idx, _) = grid(12, 1, 1);
+        assert_eq!(n % 3, 0);
+        assert!(block_order(n, &col_ptr, &row_idx, 3).is_none());
+        let (err, _) = solve_grid(12, 1, 1, 3);
+        assert!(err < 1e-10, "residual {err}");
     }
 
     #[test]
     fn an_indefinite_matrix_is_refused() {
         let (n, col_ptr, row_idx, mut values) = grid(5, 1, 1);
         values[0] = -3.0;
-        let mut c = Cholesky::new(n, &col_ptr, &row_idx).expect("analysed");
+        let mut c = Cholesky::new(n, &col_ptr, &row_idx, 1).expect("analysed");
         assert!(!c.factor(&values, []));
         let mut x = vec![1.0; n];
         assert!(!c.solve(&mut x), "no solve without a factorisation");

@@ -16,8 +16,9 @@ pub(crate) struct NormalEquations {
     n: usize,
     col_ptr: Vec<usize>,
     /// For each row of the problem, for each pair (j <= k) of its particles' positions within
-    /// the row, the value slot base of their block (or usize::MAX when either is fixed).
-    pair_slot: Vec<usize>,
+    /// the row, the value slot base of their block (or [`FIXED`] when either is fixed). 32
+    /// bits: a pattern with more entries is refused by the factorisation (`factor.rs`).
+    pair_slot: Vec<u32>,
     pair_offset: Vec<usize>,
     /// Whether row k + 1 has row k's particles (a bend goal's in-plane and lateral rows):
     /// the two are assembled in one pass over their pairs.
@@ -36,6 +37,9 @@ pub(crate) struct NormalEquations {
     gn_diagonal: Vec<f64>,
 }
 
+/// `pair_slot` of a pair with a fixed particle.
+const FIXED: u32 = u32::MAX;
+
 /// Where a block (I, J), I <= J, sits: block row I is the q-th in block column J's sorted
 /// list, so its entry (a, b) is value slot `col_ptr[3J + b] + 3q + a`.
 #[derive(Clone, Copy)]
@@ -48,25 +52,42 @@ struct BlockPos {
 
 impl NormalEquations {
     fn build(&mut self, p: &Problem) {
+        // A pattern built before is let go first, not held beside the new one.
+        self.cholesky = None;
+        self.pair_slot = Vec::new();
+        self.values = Vec::new();
         let nb = p.unknowns;
-        // Block adjacency: for each block column J, the block rows I <= J.
-        let mut cols: Vec<Vec<usize>> = vec![Vec::new(); nb];
+        // Block adjacency: for each block column J, the block rows I <= J, collected through
+        // the rows that touch J with a marker against repeats (pushing every pair of every row
+        // and deduplicating after held 150 MB at 10 224 modules for a 6 MB result).
+        let mut rows_of: Vec<Vec<usize>> = vec![Vec::new(); nb];
         for k in 0..p.rows() {
-            let parts = p.particles_of(k);
-            for (a, &pa) in parts.iter().enumerate() {
-                let Some(ia) = p.unknown[pa] else { continue };
-                for &pb in &parts[a..] {
-                    let Some(ib) = p.unknown[pb] else { continue };
-                    let (i, j) = (ia.min(ib), ia.max(ib));
-                    cols[j].push(i);
+            for &q in p.particles_of(k) {
+                if let Some(b) = p.unknown[q] {
+                    rows_of[b].push(k);
                 }
             }
         }
-        for (j, c) in cols.iter_mut().enumerate() {
-            c.push(j);
+        let mut seen = vec![usize::MAX; nb];
+        let mut cols: Vec<Vec<usize>> = Vec::with_capacity(nb);
+        for (j, rows) in rows_of.iter().enumerate() {
+            let mut c = vec![j];
+            seen[j] = j;
+            for &k in rows {
+                for &q in p.particles_of(k) {
+                    if let Some(i) = p.unknown[q]
+                        && i < j
+                        && seen[i] != j
+                    {
+                        seen[i] = j;
+                        c.push(i);
+                    }
+                }
+            }
             c.sort_unstable();
-            c.dedup();
+            cols.push(c);
         }
+        drop(rows_of);
         let n = 3 * nb;
         let mut col_ptr = Vec::with_capacity(n + 1);
         let mut row_idx = Vec::new();
@@ -87,7 +108,13 @@ impl NormalEquations {
         let slot = |pos: BlockPos, a: usize, b: usize, col_ptr: &[usize]| -> usize {
             col_ptr[3 * pos.j + b] + 3 * pos.q + a
         };
-        let mut pair_slot = Vec::new();
+        let pairs: usize = (0..p.rows())
+            .map(|k| {
+                let n = p.particles_of(k).len();
+                n * (n + 1) / 2
+            })
+            .sum();
+        let mut pair_slot = Vec::with_capacity(pairs);
         let mut pair_offset = vec![0];
         for k in 0..p.rows() {
             let parts = p.particles_of(k);
@@ -99,9 +126,9 @@ impl NormalEquations {
                             let q = index(i, j);
                             // Encode the block by the slot of its (0, 0) entry; the column
                             // stride is resolved at assembly from col_ptr.
-                            slot(BlockPos { q, j }, 0, 0, &col_ptr)
+                            u32::try_from(slot(BlockPos { q, j }, 0, 0, &col_ptr)).unwrap_or(FIXED)
                         }
-                        _ => usize::MAX,
+                        _ => FIXED,
                     };
                     pair_slot.push(s);
                 }
@@ -119,9 +146,12 @@ impl NormalEquations {
                 ]
             })
             .collect();
-        self.cholesky = Cholesky::new(n, &col_ptr, &row_idx);
+        self.cholesky = Cholesky::new(n, &col_ptr, &row_idx, 3);
+        // The factorisation keeps its own, permuted copy of the pattern.
+        let entries = row_idx.len();
+        drop(row_idx);
         self.n = n;
-        self.values = vec![0.0; row_idx.len()];
+        self.values = vec![0.0; entries];
         self.col_ptr = col_ptr;
         self.twin = (0..p.rows())
             .map(|k| k + 1 < p.rows() && p.particles_of(k) == p.particles_of(k + 1))
@@ -182,9 +212,10 @@ impl NormalEquations {
                 for (boff, &pb) in parts[a..].iter().enumerate() {
                     let s = self.pair_slot[pair];
                     pair += 1;
-                    if s == usize::MAX {
+                    if s == FIXED {
                         continue;
                     }
+                    let s = s as usize;
                     let gb = p.jac[o + a + boff];
                     let hb = p.jac[o2 + a + boff];
                     let (ia, ib) = (p.unknown[pa].unwrap_or(0), p.unknown[pb].unwrap_or(0));
@@ -272,7 +303,7 @@ impl NormalEquations {
                 // The row's pairs are (0, 0), (0, 1), (1, 1): the second is the off-diagonal
                 // block's (0, 0) slot.
                 let j = ia.max(ib);
-                let q3 = self.pair_slot[self.pair_offset[row] + 1] - self.col_ptr[3 * j];
+                let q3 = self.pair_slot[self.pair_offset[row] + 1] as usize - self.col_ptr[3 * j];
                 for y in 0..3 {
                     let col = self.col_ptr[3 * j + y] + q3;
                     for x in 0..3 {
