@@ -27,5 +27,6 @@ pub use scene::{
 };
 pub use solver::{SolveReport, SolverOptions};
 
-/// This crate's version (a cached ground truth is kept per simulator version).
-pub const VERSION: &str = env!("CARGO_PKG_VERSION");
+/// This crate's version and the revision of the simulator's behaviour within it (a cached
+/// ground truth is kept per value: revision 2 continues a final solve that ended unconverged).
+pub const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+r2");

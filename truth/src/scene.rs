@@ -628,6 +628,9 @@ impl TruthSim {
             last = Some(rep);
         }
         let rep = last.expect("at least one solve");
+        let tol = self.opts.solver;
+        let model = &mut self.model;
+        let rep = continue_final(rep, &tol, &mut iterations, || model.solve(&tol))?;
         Ok(self.solution(&rep, iterations, load_steps))
     }
 
@@ -683,6 +686,43 @@ impl TruthSim {
     }
 }
 
+/// Continuations of a final equilibrium solve that ends at its iteration budget.
+const FINAL_CONTINUATIONS: usize = 3;
+/// A final solve is continued only when its residuals are within this factor of the
+/// tolerances.
+const CONTINUE_WITHIN: f64 = 100.0;
+
+/// Continues a final solve `rep` that ran out of iterations close to its tolerances, from
+/// where it stopped, [`FINAL_CONTINUATIONS`] times at most and while each continuation still
+/// lowers the energy; `solve` runs one more equilibrium solve from the current state, and its
+/// iterations are added to `iterations`. The last stiffness stage can creep along a soft mode
+/// (the cylinder's twist: 200 iterations to 2e-5 N against 1e-5, the residual shrinking 3 %
+/// an iteration). A solve far from its tolerances (the saddle's 95 % state at 0.01 N, its
+/// residual rising as the energy falls by 1e-11 J an iteration) is returned as it is.
+fn continue_final(
+    mut rep: SolveReport,
+    tol: &SolverOptions,
+    iterations: &mut usize,
+    mut solve: impl FnMut() -> Result<SolveReport, TruthError>,
+) -> Result<SolveReport, TruthError> {
+    for _ in 0..FINAL_CONTINUATIONS {
+        let near = rep.residual_force <= CONTINUE_WITHIN * tol.force_tolerance
+            && rep.residual_torque <= CONTINUE_WITHIN * tol.torque_tolerance;
+        if rep.converged || !near || rep.iterations < tol.max_iterations {
+            break;
+        }
+        let before = rep.energy;
+        let next = solve()?;
+        *iterations += next.iterations;
+        let lowered = next.energy < before;
+        rep = next;
+        if !lowered {
+            break;
+        }
+    }
+    Ok(rep)
+}
+
 /// Build `scene`, set `settings` (one per edge) and return the equilibrium shape.
 pub fn simulate(
     scene: &TruthScene,
@@ -690,4 +730,79 @@ pub fn simulate(
     opts: &PhysicsOptions,
 ) -> Result<TruthSolution, TruthError> {
     TruthSim::new(scene, opts)?.set_extensions(settings)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn report(converged: bool, iterations: usize, force: f64, energy: f64) -> SolveReport {
+        SolveReport {
+            converged,
+            iterations,
+            energy,
+            residual_force: force,
+            residual_torque: 0.0,
+            energy_history: vec![energy],
+        }
+    }
+
+    /// A solve that ran out of iterations near its tolerances is continued until it
+    /// converges; its iterations are counted.
+    #[test]
+    fn a_creeping_final_solve_is_continued_to_convergence() {
+        let tol = SolverOptions::default();
+        let mut queue = vec![
+            report(true, 28, 9e-6, 0.9),
+            report(false, 200, 1.5e-5, 0.95),
+        ];
+        let mut iterations = 200;
+        let rep = continue_final(
+            report(false, 200, 2.1e-5, 1.0),
+            &tol,
+            &mut iterations,
+            || Ok(queue.pop().expect("at most two continuations")),
+        )
+        .expect("solves");
+        assert!(rep.converged);
+        assert_eq!(iterations, 428);
+        assert!(queue.is_empty());
+    }
+
+    /// Far from the tolerances, converged, stopped short of the budget, or no longer lowering
+    /// the energy: no (further) continuation; at most `FINAL_CONTINUATIONS` in all.
+    #[test]
+    fn other_final_solves_are_returned_as_they_are() {
+        let tol = SolverOptions::default();
+        for start in [
+            report(false, 200, 0.0135, 1.0),
+            report(true, 200, 1e-6, 1.0),
+            report(false, 57, 2e-5, 1.0),
+        ] {
+            let mut iterations = 0;
+            let rep = continue_final(start.clone(), &tol, &mut iterations, || {
+                panic!("not continued: {start:?}")
+            })
+            .expect("solves");
+            assert_eq!(rep, start);
+        }
+        let mut calls = 0;
+        let mut iterations = 0;
+        let rep = continue_final(report(false, 200, 2e-5, 1.0), &tol, &mut iterations, || {
+            calls += 1;
+            Ok(report(false, 200, 2e-5, 1.0))
+        })
+        .expect("solves");
+        assert_eq!(calls, 1, "the energy did not fall: stop");
+        assert!(!rep.converged);
+        let mut energy = 1.0;
+        let mut calls = 0;
+        continue_final(report(false, 200, 2e-5, 1.0), &tol, &mut iterations, || {
+            calls += 1;
+            energy *= 0.5;
+            Ok(report(false, 200, 2e-5, energy))
+        })
+        .expect("solves");
+        assert_eq!(calls, FINAL_CONTINUATIONS);
+    }
 }
