@@ -28,11 +28,7 @@ const MIB: f64 = 1024.0 * 1024.0;
 struct HeapAtEvents;
 
 impl<S: tracing::Subscriber> tracing_subscriber::Layer<S> for HeapAtEvents {
-    fn on_event(
-        &self,
-        event: &tracing::Event<'_>,
-        _: tracing_subscriber::layer::Context<'_, S>,
-    ) {
+    fn on_event(&self, event: &tracing::Event<'_>, _: tracing_subscriber::layer::Context<'_, S>) {
         struct Fields(String);
         impl tracing::field::Visit for Fields {
             fn record_debug(&mut self, f: &tracing::field::Field, v: &dyn std::fmt::Debug) {
