@@ -63,6 +63,10 @@ pub struct MirrorSummary {
     pub solve_seconds: Vec<f64>,
     /// Frames received but passed over for a newer one (with `latest_only`).
     pub superseded: u64,
+    /// How many answers warned that the readings leave the shape undetermined: a motion of
+    /// the mesh beyond `SoftMode::WARN_MM` changes no band reading by one ladder cell (counted
+    /// only with `Options::softest_mode`, which computes that motion for every frame).
+    pub undetermined: u64,
     /// What its frame inbox accepted and refused.
     pub counts: Counts,
 }
@@ -109,6 +113,13 @@ pub fn run_mirror(
         own.publish_geometry(&geometry, m.stamp.seq, Some(m.stamp.sent_ns))?;
         summary.frames += 1;
         summary.converged += u64::from(geometry.converged);
+        summary.undetermined += u64::from(
+            geometry
+                .residuals
+                .softest_mode
+                .as_ref()
+                .is_some_and(|m| m.warning().is_some()),
+        );
         summary.solve_seconds.push(geometry.seconds);
         let counts = frames.counts();
         status.frames = summary.frames;
@@ -424,6 +435,9 @@ pub struct DemoReport {
     pub reconstructed: u64,
     /// Of those, how many solves converged.
     pub converged: u64,
+    /// Of B's solves, how many warned that the readings leave the shape undetermined
+    /// ([`MirrorSummary::undetermined`]; 0 unless B's options ask for the softest mode).
+    pub undetermined: u64,
     /// Geometries back per second of the run.
     pub throughput_fps: f64,
     /// Bytes per message.
@@ -611,6 +625,7 @@ fn report(
         solve_ms: Percentiles::of(&mirror.solve_seconds).map(|p| p.scaled(1e3)),
         reconstructed: back.len() as u64,
         converged: mirror.converged,
+        undetermined: mirror.undetermined,
         throughput_fps: if run.seconds > 0.0 {
             back.len() as f64 / run.seconds
         } else {

@@ -112,3 +112,29 @@ fn the_demo_command_prints_and_writes_its_figures() {
         assert_eq!(&bytes[..4], b"RRF2");
     }
 }
+
+/// With the softest mode asked for, B says which frames its readings leave undetermined:
+/// every frame of a net anchored along one side only (it can shear in its plane without any
+/// reading changing), none of the same net framed on three sides.
+#[test]
+fn the_mirror_counts_frames_whose_readings_leave_the_shape_undetermined() {
+    for (sides, free) in [
+        (
+            Sides {
+                left: true,
+                ..Sides::default()
+            },
+            true,
+        ),
+        (Sides::WALL, false),
+    ] {
+        let scene = Grid::new(5, 5, 0.3, sides).build().unwrap();
+        let mut source = Sculptor::new(scene, 2, 20.0, 0.06).unwrap();
+        let mut demo = Demo::new("net", Pace::Rate(20.0)).unwrap();
+        demo.options.softest_mode = true;
+        demo.drain = std::time::Duration::from_secs(120);
+        let r = demo.run(&mut source, None, None).unwrap();
+        assert_eq!(r.reconstructed, 2, "{sides:?}");
+        assert_eq!(r.undetermined, if free { 2 } else { 0 }, "{sides:?}: {r:?}");
+    }
+}

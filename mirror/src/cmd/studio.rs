@@ -82,6 +82,12 @@ pub struct MirrorArgs {
     /// How the bend rows' frames follow the particles (see `meshtwin reconstruct --frames`).
     #[arg(long, value_enum, default_value = "linked")]
     pub frames: super::reconstruct::FramesArg,
+    /// Also compute, for every frame, the motion its readings pin down least, and warn (in
+    /// the published geometry and the closing count) where they leave the shape undetermined
+    /// (see `meshtwin reconstruct --softest-mode`; a factorisation and tens of solves more
+    /// per frame).
+    #[arg(long)]
+    pub softest_mode: bool,
     /// The network.
     #[command(flatten)]
     pub net: NetArgs,
@@ -156,6 +162,7 @@ pub fn run(args: &StudioArgs) -> Result<()> {
                 own: StudioKey::new(&a.name, &a.mesh)?,
                 options: Options {
                     frames: a.frames.into(),
+                    softest_mode: a.softest_mode,
                     ..Options::for_solver(Solver::Fast)
                 },
                 join_timeout: Duration::from_secs_f64(a.join_timeout.clamp(0.1, 86_400.0)),
@@ -171,8 +178,13 @@ pub fn run(args: &StudioArgs) -> Result<()> {
             );
             let stop = AtomicBool::new(false);
             let s = run_mirror(&session, &config, v, &stop).context("studio mirror")?;
+            let undetermined = if a.softest_mode {
+                format!(", {} left undetermined by their readings", s.undetermined)
+            } else {
+                String::new()
+            };
             eprintln!(
-                "{} left: {} frames reconstructed ({} converged), {} passed over for newer, {} refused, {} missed",
+                "{} left: {} frames reconstructed ({} converged{undetermined}), {} passed over for newer, {} refused, {} missed",
                 config.source.prefix(),
                 s.frames,
                 s.converged,
