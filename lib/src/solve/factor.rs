@@ -52,7 +52,8 @@ pub(crate) struct Cholesky {
 
 /// The minimum-degree order of the block pattern of a scalar pattern made of dense
 /// `block x block` blocks, expanded to the scalars (forward and inverse); `None` when the
-/// pattern is not block-dense or faer cannot order it.
+/// last column of some block does not hold whole blocks or faer cannot order it. (The order
+/// is a valid one for any pattern; only its quality assumes the blocks are dense.)
 fn block_order(
     n: usize,
     col_ptr: &[usize],
