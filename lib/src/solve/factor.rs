@@ -19,11 +19,11 @@
 use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::perm::PermRef;
-use faer::sparse::linalg::SupernodalThreshold;
 use faer::sparse::linalg::cholesky::{
     CholeskySymbolicParams, SymbolicCholesky, SymbolicCholeskyRaw, SymmetricOrdering,
     factorize_symbolic_cholesky, simplicial, supernodal,
 };
+use faer::sparse::linalg::{SupernodalThreshold, amd};
 use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
 use faer::{Conj, MatMut, Par, Side};
 
@@ -82,26 +82,25 @@ fn block_order(
         bp.push(bi.len());
     }
     let blocks = SymbolicSparseColMatRef::new_checked(nb, nb, &bp, None, &bi);
-    let analysed = factorize_symbolic_cholesky(
+    // The ordering alone, as faer's symbolic analysis computes it (its elimination tree and
+    // column counts of the block pattern would not be used).
+    let (mut fwd_blocks, mut inv_blocks) = (vec![0usize; nb], vec![0usize; nb]);
+    let mut scratch = MemBuffer::try_new(amd::order_scratch::<usize>(nb, bi.len())).ok()?;
+    amd::order(
+        &mut fwd_blocks,
+        &mut inv_blocks,
         blocks,
-        Side::Upper,
-        SymmetricOrdering::Amd,
-        Default::default(),
+        amd::Control::default(),
+        MemStack::new(&mut scratch),
     )
     .ok()?;
-    let fwd_blocks: Vec<usize> = match analysed.perm() {
-        Some(perm) => perm.arrays().0.to_vec(),
-        None => (0..nb).collect(),
+    let expand = |order: &[usize]| -> Vec<usize> {
+        order
+            .iter()
+            .flat_map(|&b| (0..block).map(move |k| block * b + k))
+            .collect()
     };
-    let fwd: Vec<usize> = fwd_blocks
-        .iter()
-        .flat_map(|&b| (0..block).map(move |k| block * b + k))
-        .collect();
-    let mut inv = vec![0; n];
-    for (k, &i) in fwd.iter().enumerate() {
-        inv[i] = k;
-    }
-    Some((fwd, inv))
+    Some((expand(&fwd_blocks), expand(&inv_blocks)))
 }
 
 impl Cholesky {
