@@ -24,6 +24,7 @@ use rcgen::{
 use tempfile::TempDir;
 use zenoh::handlers::FifoChannelHandler;
 use zenoh::pubsub::Subscriber;
+use zenoh::qos::CongestionControl;
 use zenoh::sample::Sample;
 use zenoh::{Session, Wait};
 
@@ -305,13 +306,27 @@ fn scenario(acl: bool) -> Observed {
 
     let frames_key = ka.key(net::Kind::Frames);
     let status_key = ka.key(net::Kind::Status);
+    // Blocking puts: a put's default congestion control drops a message it cannot queue
+    // within a millisecond, and on a loaded machine a mark was lost that way (B saw 1 of 3):
+    // what is counted here is the ACL's doing only.
     for _ in 0..MARKS {
-        sc.put(&frames_key, "from-c").wait().unwrap();
-        sb.put(&frames_key, "from-b").wait().unwrap();
-        sb.put(kb.key(net::Kind::Status), "from-b-own")
+        let block = CongestionControl::Block;
+        sc.put(&frames_key, "from-c")
+            .congestion_control(block)
             .wait()
             .unwrap();
-        sa2.put(&status_key, "from-a-client").wait().unwrap();
+        sb.put(&frames_key, "from-b")
+            .congestion_control(block)
+            .wait()
+            .unwrap();
+        sb.put(kb.key(net::Kind::Status), "from-b-own")
+            .congestion_control(block)
+            .wait()
+            .unwrap();
+        sa2.put(&status_key, "from-a-client")
+            .congestion_control(block)
+            .wait()
+            .unwrap();
     }
     let at_a = drain(&a_sub_a);
     let at_a_b = drain(&a_sub_b);
