@@ -327,6 +327,7 @@ impl Reconstructor {
                 } else {
                     // Its rows and frames are not needed beside the refinement's.
                     drop(coarse);
+                    self.coarse_normal = NormalEquations::default();
                     let (prob, outcome) = self.refine(
                         &verts,
                         &members,
