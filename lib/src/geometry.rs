@@ -17,10 +17,19 @@ impl SoftMode {
     /// first order (`docs/bench.md`, "Softest motion").
     pub const WARN_MM: f64 = 100.0;
 
-    /// The warning this mode calls for, if any.
+    /// Whether the readings leave the shape undetermined along this motion: a vertex can move
+    /// more than [`SoftMode::WARN_MM`] along it (or any distance, at first order) before a
+    /// band reading changes by one ladder cell. [`SoftMode::warning`] says so when true.
+    pub fn is_undetermined(&self) -> bool {
+        !self.undetermined_mm.is_some_and(|mm| mm <= Self::WARN_MM)
+    }
+
+    /// The warning this mode calls for, if any (when [`SoftMode::is_undetermined`]).
     pub fn warning(&self) -> Option<String> {
+        if !self.is_undetermined() {
+            return None;
+        }
         match self.undetermined_mm {
-            Some(mm) if mm <= Self::WARN_MM => None,
             Some(mm) => Some(format!(
                 "the readings leave the shape undetermined along its softest motion: vertex {} can move {mm:.0} mm along it before any band reading changes by one ladder cell; only the model's physics holds it ({:.1e} J at 10 mm), as where a quad net can shear or twist for want of anchors",
                 self.largest_vertex, self.energy_at_10mm

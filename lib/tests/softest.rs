@@ -108,6 +108,10 @@ fn a_cylinder_free_at_its_top_twists_unseen_by_its_readings() {
         "{mode:?}"
     );
     assert!(
+        mode.is_undetermined() && mode.warning().is_some(),
+        "{mode:?}"
+    );
+    assert!(
         g.warnings.iter().any(|w| w.contains("undetermined")),
         "{:?}",
         g.warnings
@@ -130,6 +134,10 @@ fn the_anchored_wall_is_pinned_down_by_its_readings() {
         "{mode:?}"
     );
     assert!(!g.warnings.iter().any(|w| w.contains("undetermined")));
+    assert!(
+        !mode.is_undetermined() && mode.warning().is_none(),
+        "{mode:?}"
+    );
     // The direction is scaled to 1 at its largest vertex.
     let largest = mode.vertex_motion[mode.largest_vertex];
     let n = largest.iter().map(|c| c * c).sum::<f64>().sqrt();

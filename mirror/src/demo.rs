@@ -118,7 +118,7 @@ pub fn run_mirror(
                 .residuals
                 .softest_mode
                 .as_ref()
-                .is_some_and(|m| m.warning().is_some()),
+                .is_some_and(|m| m.is_undetermined()),
         );
         summary.solve_seconds.push(geometry.seconds);
         let counts = frames.counts();
