@@ -20,8 +20,6 @@
 //! `cargo run --release -p meshtwin-bench --example model_diag -- wall net4`
 mod common;
 
-use std::path::PathBuf;
-
 use meshtwin::generate::{Grid, Sides};
 use meshtwin::{Frame, Options, Reading, Reconstructor, Variant};
 use meshtwin_bench::Scenario;
@@ -59,10 +57,7 @@ fn scenario(arg: &str) -> Scenario {
             peer: false,
         };
     }
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../examples/scenes")
-        .join(format!("{arg}.scenario.json"));
-    Scenario::read(&p).unwrap()
+    common::scenario(arg)
 }
 
 fn truth(sc: &Scenario) -> (Vec<BandExtensions>, TruthSolution) {

@@ -10,12 +10,12 @@
 //! the heap held and its peak so far are printed at every debug event of the library (the
 //! patterns, the factorisations' sizes, the passes).
 
-use std::path::PathBuf;
+mod common;
+
 use std::time::Instant;
 
 use meshtwin::measure::{displaced, measure};
 use meshtwin::{Options, Reconstructor};
-use meshtwin_bench::Scenario;
 use meshtwin_bench::alloc::{self, CountingAlloc};
 use tracing_subscriber::prelude::*;
 
@@ -58,10 +58,7 @@ fn main() {
     println!("| scenario | modules | iterations | s | peak MiB | held after MiB |");
     println!("| --- | ---: | ---: | ---: | ---: | ---: |");
     for name in std::env::args().skip(1) {
-        let path = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-            .join("../examples/scenes")
-            .join(format!("{name}.scenario.json"));
-        let sc = Scenario::read(&path).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let sc = common::scenario(&name);
         let shape = displaced(&sc.scene, |p| sc.displacement(p, 1.0) * sc.falloff(p))
             .expect("designed shape");
         let frame = measure(&sc.scene, &shape).expect("readings");

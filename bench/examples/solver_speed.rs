@@ -48,13 +48,6 @@ struct Truth {
     kind: String,
 }
 
-fn scenario(name: &str) -> Scenario {
-    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
-        .join("../examples/scenes")
-        .join(format!("{name}.scenario.json"));
-    Scenario::read(&p).unwrap_or_else(|e| panic!("{name}: {e}"))
-}
-
 fn truth(sc: &Scenario) -> Truth {
     let dir = std::env::temp_dir().join("meshtwin-speed-cache");
     let rod_max: usize = std::env::var("ROD_MAX")
@@ -140,7 +133,7 @@ fn main() {
         "| --- | ---: | --- | --- | --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: |"
     );
     for name in &names {
-        let sc = scenario(name);
+        let sc = common::scenario(name);
         let t = truth(&sc);
         let big = sc.scene.edge_count() > 2_000;
         for variant in [Variant::Coarse, Variant::Full] {

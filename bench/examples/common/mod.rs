@@ -1,7 +1,22 @@
 //! What the bench examples share.
 
+use std::path::PathBuf;
+
+use meshtwin_bench::Scenario;
+
+/// The scenario `examples/scenes/<name>.scenario.json`; panics naming it when it cannot be
+/// read (these are measuring scripts, not user-facing commands).
+pub fn scenario(name: &str) -> Scenario {
+    let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
+        .join("../examples/scenes")
+        .join(format!("{name}.scenario.json"));
+    Scenario::read(&p).unwrap_or_else(|e| panic!("{name}: {e}"))
+}
+
 /// With `RUST_LOG` set, the solvers' tracing on stderr (e.g. `RUST_LOG=meshtwin=trace` for
-/// every Levenberg-Marquardt step); without it, nothing.
+/// every Levenberg-Marquardt step); without it, nothing. (`peak_heap` installs its own
+/// subscriber, so not every example calls it.)
+#[allow(dead_code)]
 pub fn trace_from_env() {
     if std::env::var("RUST_LOG").is_ok() {
         tracing_subscriber::fmt()
