@@ -6,7 +6,7 @@
 //! are computed once and reused for every iteration and every frame of a stream.
 
 use super::eval::Problem;
-use super::factor::Cholesky;
+use super::factor::{Cholesky, block_order};
 
 /// Assembled normal equations with a cached symbolic factorisation.
 #[derive(Default)]
@@ -14,7 +14,11 @@ pub(crate) struct NormalEquations {
     /// Fingerprint of the pattern the cache was built for.
     key: Option<(usize, usize, usize)>,
     n: usize,
+    /// Column pointers of the pattern: the lower triangle, the unknowns' blocks in the
+    /// factorisation's order (the same as the factorisation's own).
     col_ptr: Vec<usize>,
+    /// Each unknown block's place in that order.
+    place: Vec<usize>,
     /// For each row of the problem, for each pair (j <= k) of its particles' positions within
     /// the row, the value slot base of their block (or [`FIXED`] when either is fixed). 32
     /// bits: a pattern with more entries is refused by the factorisation (`factor.rs`).
@@ -29,25 +33,35 @@ pub(crate) struct NormalEquations {
     cholesky: Option<Cholesky>,
     /// Whether compressed rows' geometric stiffness is left out.
     tension_only: bool,
-    /// Values of `J^T W J`.
+    /// Values of `J^T W J` in the pattern's layout.
     pub values: Vec<f64>,
     /// `J^T W r`, three entries per unknown.
     pub gradient: Vec<f64>,
     /// Diagonal of the Gauss-Newton part `J^T W J` (the damping scale), three per unknown.
     gn_diagonal: Vec<f64>,
+    /// The assembled diagonal entries while a factorisation adds its damping to them.
+    held_diagonal: Vec<f64>,
 }
 
 /// `pair_slot` of a pair with a fixed particle.
 const FIXED: u32 = u32::MAX;
 
-/// Where a block (I, J), I <= J, sits: block row I is the q-th in block column J's sorted
-/// list, so its entry (a, b) is value slot `col_ptr[3J + b] + 3q + a`.
+/// Where a block sits in the lower-triangular layout: block column `c` (the smaller place of
+/// the two), block row at position `q` of that column's sorted list of block rows (the
+/// diagonal block first, at 0). Its entry (row x, column y) of the block is value slot
+/// `col_ptr[3c + y] + 3q + x - y` (the diagonal block holds x >= y only).
 #[derive(Clone, Copy)]
 struct BlockPos {
     /// Position of the block row within its block column's sorted list.
     q: usize,
     /// The block column.
-    j: usize,
+    c: usize,
+}
+
+impl BlockPos {
+    fn slot(self, x: usize, y: usize, col_ptr: &[usize]) -> usize {
+        col_ptr[3 * self.c + y] + 3 * self.q + x - y
+    }
 }
 
 impl NormalEquations {
@@ -69,9 +83,13 @@ impl NormalEquations {
             }
         }
         let mut seen = vec![usize::MAX; nb];
-        let mut cols: Vec<Vec<usize>> = Vec::with_capacity(nb);
+        let mut bp = Vec::with_capacity(nb + 1);
+        let mut bi = Vec::new();
+        bp.push(0);
+        let mut column = Vec::new();
         for (j, rows) in rows_of.iter().enumerate() {
-            let mut c = vec![j];
+            column.clear();
+            column.push(j);
             seen[j] = j;
             for &k in rows {
                 for &q in p.particles_of(k) {
@@ -80,33 +98,79 @@ impl NormalEquations {
                         && seen[i] != j
                     {
                         seen[i] = j;
-                        c.push(i);
+                        column.push(i);
                     }
                 }
             }
-            c.sort_unstable();
-            cols.push(c);
+            column.sort_unstable();
+            bi.extend_from_slice(&column);
+            bp.push(bi.len());
         }
-        drop(rows_of);
+        drop((rows_of, seen, column));
+        // The blocks' minimum-degree order; the pattern is laid out in it, so that the
+        // factorisation reads the assembled values in place.
+        let (order, place) = block_order(nb, &bp, &bi).unwrap_or_else(|| {
+            tracing::warn!(
+                unknowns = nb,
+                "no fill-reducing order: the unknowns' own used"
+            );
+            ((0..nb).collect(), (0..nb).collect())
+        });
+        // Each block column (in the new places) with its block rows at or below it, sorted.
+        let (lower_ptr, lower_idx) = {
+            let mut ptr = vec![0usize; nb + 1];
+            for j in 0..nb {
+                for &i in &bi[bp[j]..bp[j + 1]] {
+                    ptr[place[i].min(place[j]) + 1] += 1;
+                }
+            }
+            for c in 0..nb {
+                ptr[c + 1] += ptr[c];
+            }
+            let mut next = ptr.clone();
+            let mut idx = vec![0usize; bi.len()];
+            for j in 0..nb {
+                for &i in &bi[bp[j]..bp[j + 1]] {
+                    let (a, b) = (place[i], place[j]);
+                    let c = a.min(b);
+                    idx[next[c]] = a.max(b);
+                    next[c] += 1;
+                }
+            }
+            for c in 0..nb {
+                idx[ptr[c]..ptr[c + 1]].sort_unstable();
+            }
+            (ptr, idx)
+        };
+        drop((bp, bi));
         let n = 3 * nb;
         let mut col_ptr = Vec::with_capacity(n + 1);
-        let mut row_idx = Vec::new();
+        // 32-bit, as the factorisation keeps them (a larger index is refused there).
+        let mut row_idx: Vec<u32> = Vec::new();
         col_ptr.push(0);
-        // Block row i's position in block column j's sorted list.
-        let index = |i: usize, j: usize| cols[j].binary_search(&i).unwrap_or_default();
-        for (j, c) in cols.iter().enumerate() {
-            for b in 0..3 {
-                for &i in c {
-                    let rows = if i < j { 3 } else { b + 1 };
-                    for a in 0..rows {
-                        row_idx.push(3 * i + a);
-                    }
+        for c in 0..nb {
+            for y in 0..3 {
+                for &r in &lower_idx[lower_ptr[c]..lower_ptr[c + 1]] {
+                    let first = if r == c { y } else { 0 };
+                    row_idx
+                        .extend((first..3).map(|x| u32::try_from(3 * r + x).unwrap_or(u32::MAX)));
                 }
                 col_ptr.push(row_idx.len());
             }
         }
-        let slot = |pos: BlockPos, a: usize, b: usize, col_ptr: &[usize]| -> usize {
-            col_ptr[3 * pos.j + b] + 3 * pos.q + a
+        // The position of block row r in block column c's sorted list.
+        let position = |r: usize, c: usize| {
+            lower_idx[lower_ptr[c]..lower_ptr[c + 1]]
+                .binary_search(&r)
+                .unwrap_or_default()
+        };
+        let pos = |ia: usize, ib: usize| {
+            let (a, b) = (place[ia], place[ib]);
+            let (c, r) = (a.min(b), a.max(b));
+            BlockPos {
+                q: position(r, c),
+                c,
+            }
         };
         let pairs: usize = (0..p.rows())
             .map(|k| {
@@ -121,12 +185,10 @@ impl NormalEquations {
             for (a, &pa) in parts.iter().enumerate() {
                 for &pb in &parts[a..] {
                     let s = match (p.unknown[pa], p.unknown[pb]) {
+                        // Encode the block by the slot of its (0, 0) entry; the column
+                        // stride is resolved at assembly from col_ptr.
                         (Some(ia), Some(ib)) => {
-                            let (i, j) = (ia.min(ib), ia.max(ib));
-                            let q = index(i, j);
-                            // Encode the block by the slot of its (0, 0) entry; the column
-                            // stride is resolved at assembly from col_ptr.
-                            u32::try_from(slot(BlockPos { q, j }, 0, 0, &col_ptr)).unwrap_or(FIXED)
+                            u32::try_from(pos(ia, ib).slot(0, 0, &col_ptr)).unwrap_or(FIXED)
                         }
                         _ => FIXED,
                     };
@@ -137,22 +199,27 @@ impl NormalEquations {
         }
         let diag_slot = (0..nb)
             .map(|j| {
-                let q = index(j, j);
-                let pos = BlockPos { q, j };
+                let d = pos(j, j);
                 [
-                    slot(pos, 0, 0, &col_ptr),
-                    slot(pos, 1, 1, &col_ptr),
-                    slot(pos, 2, 2, &col_ptr),
+                    d.slot(0, 0, &col_ptr),
+                    d.slot(1, 1, &col_ptr),
+                    d.slot(2, 2, &col_ptr),
                 ]
             })
             .collect();
-        self.cholesky = Cholesky::new(n, &col_ptr, &row_idx, 3);
-        // The factorisation keeps its own, permuted copy of the pattern.
+        drop((lower_ptr, lower_idx));
         let entries = row_idx.len();
-        drop(row_idx);
+        let fwd = order
+            .iter()
+            .flat_map(|&b| (0..3).map(move |x| 3 * b + x))
+            .collect();
+        drop(order);
+        let narrow: Option<Vec<u32>> = col_ptr.iter().map(|&c| u32::try_from(c).ok()).collect();
+        self.cholesky = narrow.and_then(|cp| Cholesky::new(cp, row_idx, fwd));
         self.n = n;
         self.values = vec![0.0; entries];
         self.col_ptr = col_ptr;
+        self.place = place;
         self.twin = (0..p.rows())
             .map(|k| k + 1 < p.rows() && p.particles_of(k) == p.particles_of(k + 1))
             .collect();
@@ -219,26 +286,26 @@ impl NormalEquations {
                     let gb = p.jac[o + a + boff];
                     let hb = p.jac[o2 + a + boff];
                     let (ia, ib) = (p.unknown[pa].unwrap_or(0), p.unknown[pb].unwrap_or(0));
-                    // Block (I, J) with I <= J holds g_I g_J^T; entry (x, y) is row 3I+x,
-                    // column 3J+y.
-                    let (gi, gj, hi, hj, same) = if ia < ib {
+                    let (la, lb) = (self.place[ia], self.place[ib]);
+                    // Block (R, C) below the diagonal (R the later place) holds g_R g_C^T;
+                    // entry (x, y) is row 3R+x, column 3C+y.
+                    let (gr, gc, hr, hc, same) = if la > lb {
                         (ga, gb, ha, hb, false)
-                    } else if ia > ib {
+                    } else if la < lb {
                         (gb, ga, hb, ha, false)
                     } else {
                         (ga, gb, ha, hb, true)
                     };
-                    let j = ia.max(ib);
-                    let base_col = self.col_ptr[3 * j];
-                    let q3 = s - base_col; // 3 * q
+                    let c = la.min(lb);
+                    let q3 = s - self.col_ptr[3 * c]; // 3 * q
                     for y in 0..3 {
-                        let col_start = self.col_ptr[3 * j + y] + q3;
-                        let rows = if same { y + 1 } else { 3 };
-                        let (wy, w2y) = (w * gj[y], w2 * hj[y]);
+                        let col_start = self.col_ptr[3 * c + y] + q3 - y;
+                        let first = if same { y } else { 0 };
+                        let (wy, w2y) = (w * gc[y], w2 * hc[y]);
                         // Distinct particles have distinct unknowns, so `same` means a
                         // particle paired with itself: its diagonal block gets g g^T.
-                        for x in 0..rows {
-                            self.values[col_start + x] += gi[x] * wy + hi[x] * w2y;
+                        for x in first..3 {
+                            self.values[col_start + x] += gr[x] * wy + hr[x] * w2y;
                         }
                     }
                 }
@@ -288,24 +355,22 @@ impl NormalEquations {
                 let id = if x == y { 1.0 } else { 0.0 };
                 c * (id - u[x] * u[y])
             };
-            for (ui, sign) in [(ua, 1.0), (ub, 1.0)] {
-                if let Some(j) = ui {
-                    let base = self.diag_slot[j][0] - self.col_ptr[3 * j];
-                    for y in 0..3 {
-                        let col = self.col_ptr[3 * j + y] + base;
-                        for x in 0..=y {
-                            self.values[col + x] += sign * block(x, y);
-                        }
+            for j in [ua, ub].into_iter().flatten() {
+                let c = self.place[j];
+                for y in 0..3 {
+                    let col = self.col_ptr[3 * c + y] - y;
+                    for x in y..3 {
+                        self.values[col + x] += block(x, y);
                     }
                 }
             }
             if let (Some(ia), Some(ib)) = (ua, ub) {
                 // The row's pairs are (0, 0), (0, 1), (1, 1): the second is the off-diagonal
-                // block's (0, 0) slot.
-                let j = ia.max(ib);
-                let q3 = self.pair_slot[self.pair_offset[row] + 1] as usize - self.col_ptr[3 * j];
+                // block's (0, 0) slot (the block is symmetric: either orientation).
+                let c = self.place[ia].min(self.place[ib]);
+                let q3 = self.pair_slot[self.pair_offset[row] + 1] as usize - self.col_ptr[3 * c];
                 for y in 0..3 {
-                    let col = self.col_ptr[3 * j + y] + q3;
+                    let col = self.col_ptr[3 * c + y] + q3 - y;
                     for x in 0..3 {
                         self.values[col + x] -= block(x, y);
                     }
@@ -316,9 +381,7 @@ impl NormalEquations {
 
     /// Solves `(H + lambda diag(H) + eps I) dx = -g`; `None` when the factorisation fails.
     pub fn solve_step(&mut self, lambda: f64) -> Option<Vec<f64>> {
-        let shift = diagonal_shift(&self.diag_slot, &self.gn_diagonal, lambda);
-        let cholesky = self.cholesky.as_mut()?;
-        if !cholesky.factor(&self.values, shift) {
+        if !self.factor(lambda) {
             return None;
         }
         let gradient = std::mem::take(&mut self.gradient);
@@ -345,11 +408,10 @@ impl NormalEquations {
         if dofs.is_empty() || dofs.iter().any(|&d| d >= self.n) {
             return None;
         }
-        let shift = diagonal_shift(&self.diag_slot, &self.gn_diagonal, 0.0);
-        let cholesky = self.cholesky.as_mut()?;
-        if !cholesky.factor(&self.values, shift) {
+        if !self.factor(0.0) {
             return None;
         }
+        let cholesky = self.cholesky.as_mut()?;
         // A fixed start with a part along every direction (no mode is orthogonal to it but by
         // accident), normalised; fixed so that a report is reproducible (the library has no
         // random number crate, and a hash of the index serves).
@@ -402,6 +464,28 @@ impl NormalEquations {
         // dofs part is (to the iteration's accuracy) the eigenvector.
         full.iter_mut().for_each(|v| *v /= mu);
         Some((1.0 / mu, full, iterations, converged))
+    }
+
+    /// Factors the assembled matrix plus `lambda diag(H) + eps I` (see [`diagonal_shift`]);
+    /// false when there is no pattern or it is not positive definite. The damping is added
+    /// to the diagonal entries in place for the factorisation and then taken off again by
+    /// restoring the held entries, so that the assembled values stay exact for the next
+    /// damping (a rejected step refactors the same matrix).
+    fn factor(&mut self, lambda: f64) -> bool {
+        let Some(cholesky) = self.cholesky.as_mut() else {
+            return false;
+        };
+        self.held_diagonal.clear();
+        self.held_diagonal
+            .extend(self.diag_slot.iter().flatten().map(|&s| self.values[s]));
+        for (s, add) in diagonal_shift(&self.diag_slot, &self.gn_diagonal, lambda) {
+            self.values[s] += add;
+        }
+        let factored = cholesky.factor(&self.values);
+        for (&s, &v) in self.diag_slot.iter().flatten().zip(&self.held_diagonal) {
+            self.values[s] = v;
+        }
+        factored
     }
 
     /// Solves the last factored system for another gradient: `-(H + damping)^-1 g`.
