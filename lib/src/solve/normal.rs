@@ -1,9 +1,10 @@
 //! The sparse normal equations `J^T W J dx = -J^T W r` of a problem, assembled into a fixed
 //! pattern and factored by faer's sparse Cholesky.
 //!
-//! The pattern (upper triangle, 3x3 blocks between particles that share a row) depends only on
-//! the problem's rows, so it and the symbolic factorisation (with its fill-reducing ordering)
-//! are computed once and reused for every iteration and every frame of a stream.
+//! The pattern (3x3 blocks between particles that share a row, the lower triangle, laid out in
+//! the blocks' fill-reducing order so that the factorisation reads the values where they are
+//! assembled) depends only on the problem's rows, so it and the symbolic factorisation are
+//! computed once and reused for every iteration and every frame of a stream.
 
 use super::eval::Problem;
 use super::factor::{Cholesky, block_order};
