@@ -28,6 +28,15 @@ const RADIUS_GROW: f64 = 2.0;
 /// Agreement of actual and predicted decrease above which the trust radius may grow.
 const RHO_GOOD: f64 = 0.75;
 
+/// Well-predicted steps the trust radius waits, after a step at a length it had just grown to
+/// was rejected, before it grows again. Without the wait a crease in the energy (a folded
+/// vertex's normal turning: `docs/stability.md`) was walked as one rejected step every other
+/// iteration, the radius doubling back each time to the length that had just failed. One
+/// step, measured against waits that double with each failure in a row (2 to 64 steps): those
+/// took the folded mesh from 183 to 162 iterations but left the contradictory lengths'
+/// certificate 7 % above the tolerance at an energy flat to 13 digits.
+const REGROW_HOLD: u32 = 1;
+
 /// Agreement below which an accepted step still shrinks the trust radius (to
 /// [`RADIUS_SHRINK`] of its length): the model is poor at that length.
 const RHO_POOR: f64 = 0.25;
@@ -67,6 +76,11 @@ pub(crate) fn solve(
         f64::INFINITY
     };
     let mut radius = cap;
+    // Well-predicted steps the radius waits before it grows again: set after a step at a
+    // length it had just grown to is rejected.
+    let mut hold = 0u32;
+    // Whether the step being tried is at a length the radius has just grown to.
+    let mut testing_growth = false;
     while iterations < limits.max_iterations {
         iterations += 1;
         if !assembled {
@@ -172,8 +186,15 @@ pub(crate) fn solve(
             // step made the radius climb back to a length the model had just failed at, and
             // a long valley (a squeezed member's kink in the contradictory lengths) was then
             // walked as one rejection every other iteration.
+            testing_growth = false;
             if rho > RHO_GOOD {
-                radius = radius.max(RADIUS_GROW * step_norm).min(cap);
+                if hold > 0 {
+                    hold -= 1;
+                } else {
+                    let grown = radius.max(RADIUS_GROW * step_norm).min(cap);
+                    testing_growth = grown > radius;
+                    radius = grown;
+                }
             } else if rho < RHO_POOR {
                 radius = (RADIUS_SHRINK * step_norm).max(limits.tolerance);
             }
@@ -198,6 +219,10 @@ pub(crate) fn solve(
         } else {
             p.x.copy_from_slice(&saved);
             evaluated = false;
+            if testing_growth {
+                hold = REGROW_HOLD;
+            }
+            testing_growth = false;
             // A step below the tolerance whose decrease is lost in the energy's round-off
             // (predicted 1e-17 J of 0.18 J: rho of either sign) says nothing about the point;
             // the undamped step there does. Without this, the damping climbed through a dozen
