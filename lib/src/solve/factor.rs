@@ -20,7 +20,7 @@ use faer::dyn_stack::{MemBuffer, MemStack};
 use faer::linalg::cholesky::llt::factor::LltRegularization;
 use faer::sparse::linalg::amd;
 use faer::sparse::linalg::cholesky::{simplicial, supernodal};
-use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef};
+use faer::sparse::{SparseColMatRef, SymbolicSparseColMatRef, utils};
 use faer::{Conj, MatMut, Par};
 
 /// A symmetric pattern's supernodal Cholesky factorisation, symbolic part computed once.
@@ -73,26 +73,23 @@ pub(crate) fn block_order(
     Some((fwd, inv))
 }
 
-/// The upper triangle of a pattern given by its lower one (`n` columns): the same entries,
-/// by columns of the transpose, rows sorted.
-fn transpose(n: usize, col_ptr: &[u32], row_idx: &[u32]) -> (Vec<u32>, Vec<u32>) {
-    let mut up_ptr = vec![0u32; n + 1];
-    for &i in row_idx {
-        up_ptr[i as usize + 1] += 1;
-    }
-    for c in 0..n {
-        up_ptr[c + 1] += up_ptr[c];
-    }
-    let mut next = up_ptr.clone();
-    let mut up_idx = vec![0u32; row_idx.len()];
-    for j in 0..n {
-        for &i in &row_idx[col_ptr[j] as usize..col_ptr[j + 1] as usize] {
-            let i = i as usize;
-            up_idx[next[i] as usize] = j as u32;
-            next[i] += 1;
-        }
-    }
-    (up_ptr, up_idx)
+/// The upper triangle of a pattern given by its lower one (`n` columns, checked): the same
+/// entries, by columns of the transpose, rows sorted. faer's own transpose, on values of no
+/// size (only the pattern is wanted); `None` when its workspace cannot be had.
+fn transpose(n: usize, col_ptr: &[u32], row_idx: &[u32]) -> Option<(Vec<u32>, Vec<u32>)> {
+    // SAFETY: the caller checked the pattern (sorted, in-bounds rows, monotone pointers).
+    let lower = unsafe { SymbolicSparseColMatRef::new_unchecked(n, n, col_ptr, None, row_idx) };
+    let (none, mut transposed) = (vec![(); row_idx.len()], vec![(); row_idx.len()]);
+    let (mut up_ptr, mut up_idx) = (vec![0u32; n + 1], vec![0u32; row_idx.len()]);
+    let mut scratch = MemBuffer::try_new(utils::transpose_scratch::<u32>(n, n)).ok()?;
+    utils::transpose(
+        &mut transposed,
+        &mut up_ptr,
+        &mut up_idx,
+        SparseColMatRef::new(lower, &none),
+        MemStack::new(&mut scratch),
+    );
+    Some((up_ptr, up_idx))
 }
 
 impl Cholesky {
@@ -129,8 +126,8 @@ impl Cholesky {
         }
         drop(seen);
         // faer's analysis reads the upper triangle: the lower one transposed, for the
-        // analysis only (each column's rows come out sorted, as the columns are read in order).
-        let (up_ptr, up_idx) = transpose(n, &col_ptr, &row_idx);
+        // analysis only.
+        let (up_ptr, up_idx) = transpose(n, &col_ptr, &row_idx)?;
         let upper = SymbolicSparseColMatRef::new_checked(n, n, &up_ptr, None, &up_idx);
         let mut etree = vec![0i32; n];
         let mut col_counts = vec![0u32; n];
