@@ -9,13 +9,15 @@
 //!   guide axis) against the band differential's `(e_o - e_i)/d`, and how far the outer and
 //!   inner bands bow apart at mid-span (`SPANS=1` lists every span);
 //! - the span chords of the truth's six-point polyline against the sensed arc lengths;
-//! - the refinement's energy per goal kind at the truth (exact readings, and "oracle" readings
+//! - the refinement's energy per goal kind at the truth, the bend rows' in-plane and lateral
+//!   parts apart (exact readings, and "oracle" readings
 //!   made of the truth's own span arc lengths and turnings), and where the full pipeline goes
 //!   when it starts from the truth;
 //! - the coarse and full pipelines from the scene's start, for exact, 2 mm and oracle
 //!   readings: RMS and largest error over the free vertices (`VERT=1`: per vertex,
 //!   `TERMS=1`: residuals per term, `MAXIT=N`: the iteration budget, `SEG=N`: only the full
-//!   pipeline with N pieces per span; `RUST_LOG=meshtwin=trace`: the solvers' steps on stderr).
+//!   pipeline with N pieces per span, `TURN=x`: the span turning rows' transition angle, rad,
+//!   0 for none; `RUST_LOG=meshtwin=trace`: the solvers' steps on stderr).
 //!
 //! `cargo run --release -p meshtwin-bench --example model_diag -- wall net4`
 mod common;
@@ -229,11 +231,11 @@ fn main() {
             }
         }
         for (name, frame) in [("exact", &exact), ("oracle", &oracle)] {
-            let mut r = Reconstructor::new(sc.scene.clone());
+            let mut r = Reconstructor::new(recon_scene(&sc.scene));
             r.warm_start_from(&truth_geom, Variant::Full);
             let prob = r.refinement_problem(frame, &Options::default()).unwrap();
             let mut line = format!("{name} energy at truth by goal kind:");
-            for kind in ["distance", "bend", "coplanar", "anchor_plane"] {
+            for kind in ["distance", "bend", "turning", "coplanar", "anchor_plane"] {
                 let mut q = prob.clone();
                 q.goals.retain(|g| {
                     let k = serde_json::to_value(g).unwrap()["kind"]
@@ -247,6 +249,28 @@ fn main() {
                     q.energy_at(&q.particles).unwrap_or(f64::NAN)
                 );
             }
+            for (label, keep_plane) in [("bend in-plane", true), ("bend lateral", false)] {
+                let mut q = prob.clone();
+                q.goals.retain_mut(|g| match g {
+                    meshtwin::solve::export::ExportedGoal::Bend {
+                        weight,
+                        lateral_weight,
+                        ..
+                    } => {
+                        if keep_plane {
+                            *lateral_weight = 0.0;
+                        } else {
+                            *weight = 0.0;
+                        }
+                        true
+                    }
+                    _ => false,
+                });
+                line += &format!(
+                    " {label} {:.4e}",
+                    q.energy_at(&q.particles).unwrap_or(f64::NAN)
+                );
+            }
             println!("{line}");
             let g = r.solve(frame, &Options::default()).unwrap();
             let (rms, max) = err(&sc, &g.vertices, &tv);
@@ -257,7 +281,7 @@ fn main() {
         }
         for (name, frame) in [("exact", &exact), ("quant", &quant), ("oracle", &oracle)] {
             for variant in [Variant::Coarse, Variant::Full] {
-                let mut r = Reconstructor::new(sc.scene.clone());
+                let mut r = Reconstructor::new(recon_scene(&sc.scene));
                 let g = r
                     .solve(
                         frame,
@@ -302,4 +326,13 @@ fn main() {
             }
         }
     }
+}
+
+/// The scene the reconstructions run on: `TURN=x` sets the module's turning transition.
+fn recon_scene(scene: &meshtwin::Scene) -> meshtwin::Scene {
+    let mut s = scene.clone();
+    if let Some(t) = std::env::var("TURN").ok().and_then(|v| v.parse().ok()) {
+        s.module.turning_transition = t;
+    }
+    s
 }

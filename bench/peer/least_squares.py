@@ -146,7 +146,7 @@ class Problem:
     """A checked problem with vectorised residuals over the free coordinates.
 
     Row order: distance rows, then bend rows (in-plane, lateral for each bend goal), then
-    coplanar rows (grouped by the goal's particle count), then anchor-plane rows.
+    turning rows, then coplanar rows (grouped by the goal's particle count), then anchor-plane rows.
     """
 
     def __init__(self, doc):
@@ -210,7 +210,7 @@ class Problem:
         n_mem = len(members)
 
         goals = _list(doc, "goals")
-        dist, bend, cop, anch = [], [], [], []
+        dist, bend, turn, cop, anch = [], [], [], [], []
         for i, g in enumerate(goals):
             w = f"goals[{i}]."
             if not isinstance(g, dict):
@@ -227,6 +227,14 @@ class Problem:
                 bend.append((a, b, c, mem, _number(_field(g, "rest", w), f"{w}rest"),
                              _number(_field(g, "weight", w), f"{w}weight", nonneg=True),
                              _number(_field(g, "lateral_weight", w), f"{w}lateral_weight", nonneg=True)))
+            elif kind == "turning":
+                ps = _indices(g, "particles", w, n_part, "particle", count=4)
+                mem = _index(_field(g, "member", w), f"{w}member", n_mem, "member")
+                delta = _number(_field(g, "delta", w), f"{w}delta", nonneg=True)
+                if not delta > 0:
+                    raise ProblemError(f"{w}delta: expected a number > 0, got {delta!r}")
+                turn.append((*ps, mem, _number(_field(g, "rest", w), f"{w}rest"), delta,
+                             _number(_field(g, "weight", w), f"{w}weight", nonneg=True)))
             elif kind == "coplanar":
                 ps = _indices(g, "particles", w, n_part, "particle", least=3)
                 v = _index(_field(g, "vertex", w), f"{w}vertex", nv, "vertex")
@@ -237,7 +245,7 @@ class Problem:
                              _number(_field(g, "weight", w), f"{w}weight", nonneg=True)))
             else:
                 raise ProblemError(
-                    f"{w}kind: expected one of distance, bend, coplanar, anchor_plane, got {kind!r}")
+                    f"{w}kind: expected one of distance, bend, turning, coplanar, anchor_plane, got {kind!r}")
 
         # Free coordinates.
         self.free = np.flatnonzero(~self.fixed)
@@ -267,6 +275,11 @@ class Problem:
         self.b_a, self.b_b, self.b_c = (b[:, k].astype(np.int64) for k in range(3))
         self.b_m = b[:, 3].astype(np.int64)
         self.b_rest = b[:, 4]
+        t = np.array(turn, float).reshape(-1, 8)
+        self.t_p = t[:, 0:4].astype(np.int64)
+        self.t_m = t[:, 4].astype(np.int64)
+        self.t_rest = t[:, 5]
+        self.t_delta = t[:, 6]
         a = np.array([(p, q, *n, wt) for p, q, n, wt in anch], float).reshape(-1, 6)
         self.a_a, self.a_b = a[:, 0].astype(np.int64), a[:, 1].astype(np.int64)
         self.a_n = a[:, 2:5]
@@ -286,6 +299,7 @@ class Problem:
         weights = np.concatenate([
             d[:, 3],
             np.stack([b[:, 5], b[:, 6]], axis=1).ravel(),
+            t[:, 7],
             np.array(c_weights, float),
             a[:, 5],
         ])
@@ -305,10 +319,12 @@ class Problem:
             [[int(p), int(q)] for p, q in zip(self.d_a, self.d_b)]
             + [dep for (p, q, r, mem, *_ ) in bend
                for dep in ([p, q, r] + member_frame[mem],) * 2]
+            + [[int(q) for q in ps] + member_frame[int(mem)] for ps, mem in zip(self.t_p, self.t_m)]
             + list(c_rows)
             + [[int(p), int(q)] for p, q in zip(self.a_a, self.a_b)]
         )
-        self.counts = {"distance": len(dist), "bend": len(bend), "coplanar": len(cop),
+        self.counts = {"distance": len(dist), "bend": len(bend), "turning": len(turn),
+                       "coplanar": len(cop),
                        "anchor_plane": len(anch)}
 
     # ----------------------------------------------------------------------------------------
@@ -364,21 +380,36 @@ class Problem:
         # distance
         d = x[self.d_b] - x[self.d_a]
         out.append(np.linalg.norm(d, axis=1) - self.d_rest)
+        m, lat = self.member_frames(x, vn) if len(self.b_a) or len(self.t_m) else (None, None)
         # bend
         if len(self.b_a):
-            m, lat = self.member_frames(x, vn)
             e1 = x[self.b_b] - x[self.b_a]
             e2 = x[self.b_c] - x[self.b_b]
             cr = np.cross(e1, e2)
             cdot = np.einsum("ij,ij->i", e1, e2)
             s_in = np.einsum("ij,ij->i", m[self.b_m], cr)
             s_lat = np.einsum("ij,ij->i", lat[self.b_m], cr)
+            # Lateral: the tilt out of the bending plane against the whole in-plane part of
+            # the turn, as the library measures it.
+            h = np.hypot(cdot, s_in)
             r_in = np.arctan2(s_in, cdot) - self.b_rest
-            r_lat = np.arctan2(s_lat, cdot)
-            cc = cdot * cdot
-            r_in[s_in * s_in + cc < 1e-30] = 0.0
-            r_lat[s_lat * s_lat + cc < 1e-30] = 0.0
+            r_lat = np.arctan2(s_lat, h)
+            r_in[s_in * s_in + cdot * cdot < 1e-30] = 0.0
+            r_lat[s_lat * s_lat + h * h < 1e-30] = 0.0
             out.append(np.stack([r_in, r_lat], axis=1).ravel())
+        # turning: pseudo-Huber transform of the clamp-to-clamp turning
+        if len(self.t_m):
+            p = self.t_p
+            e1 = x[p[:, 1]] - x[p[:, 0]]
+            e2 = x[p[:, 3]] - x[p[:, 2]]
+            cr = np.cross(e1, e2)
+            cdot = np.einsum("ij,ij->i", e1, e2)
+            s_in = np.einsum("ij,ij->i", m[self.t_m], cr)
+            t = np.arctan2(s_in, cdot) - self.t_rest
+            s = np.sqrt(1.0 + (t / self.t_delta) ** 2)
+            r_t = t * np.sqrt(2.0 / (s + 1.0))
+            r_t[s_in * s_in + cdot * cdot < 1e-30] = 0.0
+            out.append(r_t)
         # coplanar
         for parts, vert in self.c_groups:
             p = x[parts]  # (G, k, 3)

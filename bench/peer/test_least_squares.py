@@ -105,6 +105,42 @@ def test_sideways_bend_is_lateral_and_degenerate_row_is_zero():
     assert close(r, [0.0, -math.pi / 2]), r
 
 
+def turning_problem(theta, rest, delta, weight=1.0):
+    # A member from vertex 0 to vertex 1 (chord along x, start normals +z: bending-plane
+    # normal +y); its span's turning from the direction 0 -> 2 to the direction 3 -> 4, which
+    # turns by theta toward -z (a positive in-plane angle about +y).
+    d = (math.cos(theta), 0.0, -math.sin(theta))
+    return doc(
+        [(0, 0, 0), (1, 0, 0), (0.1, 0, 0), (0.2, 0, 0),
+         (0.2 + 0.1 * d[0], 0.0, 0.1 * d[2])],
+        [{"kind": "turning", "particles": [0, 2, 3, 4], "rest": rest, "member": 0,
+          "delta": delta, "weight": weight}],
+        vertex_count=2,
+        members=[{"particles": [0, 2, 3, 4, 1], "vertices": [0, 1], "normal": [0, 1, 0]}],
+    )
+
+
+def test_turning_row_is_the_pseudo_huber_transform():
+    # t = theta - rest; r = t sqrt(2 / (s + 1)), s = sqrt(1 + (t / delta)^2), and the energy
+    # 1/2 w r^2 = w delta^2 (s - 1): quadratic below delta, linear above.
+    for theta, rest, delta in [(0.3, 0.1, 0.1), (-0.2, 0.05, 0.02), (0.1001, 0.1, 0.1)]:
+        t = theta - rest
+        s = math.sqrt(1 + (t / delta) ** 2)
+        r = raw(turning_problem(theta, rest, delta))
+        assert close(r, [t * math.sqrt(2 / (s + 1))], 1e-12), (theta, r)
+        p = L.Problem(turning_problem(theta, rest, delta, weight=3.0))
+        assert abs(p.energy(p.start()) - 3.0 * delta**2 * (s - 1)) < 1e-12
+    # Far above the transition the energy grows as w delta |t|.
+    p = L.Problem(turning_problem(0.6, 0.0, 1e-3, weight=2.0))
+    assert abs(p.energy(p.start()) / (2.0 * 1e-3 * 0.6) - 1) < 1e-2
+    # A turning row with delta 0 is refused, naming the field.
+    try:
+        L.Problem(turning_problem(0.3, 0.1, 0.0))
+        raise AssertionError("delta 0 accepted")
+    except L.ProblemError as e:
+        assert "goals[0].delta" in str(e), e
+
+
 def test_member_normal_recomputed_from_faces():
     # One quad (0,1,2,3) in the xy plane, counter-clockwise: computed vertex normals +z, while
     # the start normals say +x (and would give no axis) and the member's start normal says -y.

@@ -10,18 +10,26 @@ use crate::error::{Error, Result};
 
 impl SoftMode {
     /// Warned when the readings leave more than this much motion of a vertex undetermined,
-    /// mm: ten centimetres, fifty ladder cells. The paper's wall, anchored on three sides,
-    /// leaves about 2 cm at its free edge (a flap its bands see at a tenth of a millimetre per
-    /// millimetre, within its quantisation floor); a cylinder anchored only at its bottom
-    /// twists, and a sheet anchored along one side shears, without any reading changing at
-    /// first order (`docs/bench.md`, "Softest motion").
+    /// mm: ten centimetres, fifty ladder cells. The measure is the readings' alone: the
+    /// paper's wall, anchored on three sides, has as its softest motion a flap of its free
+    /// lower edge that its bands see at about 0.02 mm per millimetre (about 11 cm per cell,
+    /// so it is warned of), while its energy holds it at 0.09 J for 10 mm, ten thousand
+    /// times what holds a cylinder anchored only at its bottom, which twists, or a sheet
+    /// anchored along one side, which shears, without any reading changing at first order
+    /// (`docs/bench.md`, "Softest motion").
     pub const WARN_MM: f64 = 100.0;
 
-    /// Whether the readings leave the shape undetermined along this motion: a vertex can move
-    /// more than [`SoftMode::WARN_MM`] along it (or any distance, at first order) before a
-    /// band reading changes by one ladder cell. [`SoftMode::warning`] says so when true.
+    /// Whether the readings leave the shape undetermined along this motion: no reading
+    /// changes along it at first order, or the readings' quantisation moves the answer more
+    /// than [`SoftMode::WARN_MM`] along it (where that was not computed: a vertex can move
+    /// more than that before a band reading changes by one ladder cell).
+    /// [`SoftMode::warning`] says so when true.
     pub fn is_undetermined(&self) -> bool {
-        !self.undetermined_mm.is_some_and(|mm| mm <= Self::WARN_MM)
+        match (self.undetermined_mm, self.quantisation_mm) {
+            (None, _) => true,
+            (Some(_), Some(q)) => q.is_nan() || q > Self::WARN_MM,
+            (Some(mm), None) => mm.is_nan() || mm > Self::WARN_MM,
+        }
     }
 
     /// The warning this mode calls for, if any (when [`SoftMode::is_undetermined`]).
@@ -31,8 +39,13 @@ impl SoftMode {
         }
         match self.undetermined_mm {
             Some(mm) => Some(format!(
-                "the readings leave the shape undetermined along its softest motion: vertex {} can move {mm:.0} mm along it before any band reading changes by one ladder cell; only the model's physics holds it ({:.1e} J at 10 mm), as where a quad net can shear or twist for want of anchors",
-                self.largest_vertex, self.energy_at_10mm
+                "the readings leave the shape undetermined along its softest motion: vertex {} can move {mm:.0} mm along it before any band reading changes by one ladder cell, and the readings' quantisation moves it {} along it; only the model's physics holds it ({:.1e} J at 10 mm), as where a quad net can shear or twist for want of anchors",
+                self.largest_vertex,
+                self.quantisation_mm
+                    .map_or("an unknown distance".to_string(), |q| format!(
+                        "{q:.0} mm RMS"
+                    )),
+                self.energy_at_10mm
             )),
             None => Some(format!(
                 "the readings leave the shape undetermined along its softest motion: moving vertex {} along it changes no band reading at first order; only the model's physics holds it ({:.1e} J at 10 mm), as where a quad net can shear or twist for want of anchors",
@@ -102,6 +115,13 @@ pub struct SoftMode {
     /// changes at first order (`reading_change_ratio` below 1e-5: what the central difference
     /// at 1 mm leaves of a second- or third-order change).
     pub undetermined_mm: Option<f64>,
+    /// How far the readings' quantisation moves the answer's largest vertex along the motion,
+    /// RMS, mm, at first order: each band reading off by a uniform error within its ladder
+    /// cell, the data rows' pull on the motion against the energy's stiffness along it
+    /// (`docs/bench.md`, "Softest motion"). `None` when not computed (a document written
+    /// before it was).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub quantisation_mm: Option<f64>,
     /// Inverse-iteration steps run.
     pub iterations: usize,
     /// Whether the inverse iteration converged (otherwise the motion is soft, but perhaps

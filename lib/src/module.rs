@@ -36,6 +36,11 @@ pub struct ModuleParams {
     /// Stiffness of the coplanarity of a vertex cylinder's attachment points, N/m. Default
     /// `axial_stiffness / 0.05` when zero or absent.
     pub coplanar_stiffness: f64,
+    /// Transition angle of a free span's turning rows, radians: a span's two bands hold its
+    /// turning up to the moment at which the one in compression buckles, and the rows are
+    /// that yield smoothed over this angle (quadratic below it, linear above). 0 leaves the
+    /// turning to the bend rows alone. Default 0.1.
+    pub turning_transition: f64,
 }
 
 impl Default for ModuleParams {
@@ -51,6 +56,7 @@ impl Default for ModuleParams {
             axial_stiffness: 1.9e6,
             lateral_ratio: 100.0,
             coplanar_stiffness: 0.0,
+            turning_transition: 0.1,
         }
     }
 }
@@ -72,6 +78,7 @@ impl ModuleParams {
             ("axial_stiffness", self.axial_stiffness),
             ("lateral_ratio", self.lateral_ratio),
             ("coplanar_stiffness", self.coplanar_stiffness),
+            ("turning_transition", self.turning_transition),
         ];
         for (name, v) in fields {
             if !v.is_finite() || v < 0.0 {

@@ -7,10 +7,13 @@
 //! 3. A refinement of all particles: length along each polyline, coplanarity at each vertex
 //!    cylinder, axial bending after Adriaenssens and Barnes (2001) restricted to the member's
 //!    bending plane (a stiff lateral term keeps it there), anchors (positions fixed, cylinder
-//!    orientation held), and the sensed curvature as the bending rest angle.
+//!    orientation held), the sensed curvature as the bending rest angle, and, with inner
+//!    bands, each free span's turning between its clamps held by its bands up to the moment
+//!    at which the compressed one buckles ([`ModuleParams::turning_transition`]).
 //! 4. Residuals per term, the largest length error, and whether it converged.
 //!
-//! Terms whose data a scene lacks are not assembled: no inner sensors, no curvature or bias;
+//! Terms whose data a scene lacks are not assembled: no inner sensors, no curvature, turning
+//! or bias;
 //! fewer than three members at a vertex, no coplanarity there; no faces, no vertex normals.
 
 use std::time::Instant;
@@ -20,8 +23,8 @@ use nalgebra::Vector3;
 use crate::error::Result;
 use crate::frame::Frame;
 use crate::geometry::{GEOMETRY_FORMAT, Geometry, Residuals, SoftMode, TermResidual};
-use crate::module::{MemberLayout, SegmentKind};
-use crate::scene::{Prior, Scene};
+use crate::module::{MemberLayout, ModuleParams, SegmentKind};
+use crate::scene::{Prior, Scene, Sensors};
 use crate::sensing::{LADDER_RESOLUTION, Reading, Sensed};
 use crate::solve::{
     ExportedProblem, Goal, Limits, NormalEquations, Outcome, Problem, Solver, softest_vertex_motion,
@@ -404,7 +407,7 @@ impl Reconstructor {
         };
         if options.softest_mode && all_finite {
             if options.variant == Variant::Full {
-                residuals.softest_mode = self.softest_mode(&mut problem, &layouts);
+                residuals.softest_mode = self.softest_mode(&mut problem, &layouts, &sensed, frame);
                 match &residuals.softest_mode {
                     Some(mode) => {
                         if let Some(w) = mode.warning() {
@@ -440,9 +443,21 @@ impl Reconstructor {
         &mut self,
         problem: &mut Problem,
         layouts: &[MemberLayout],
+        sensed: &[Sensed],
+        frame: &Frame,
     ) -> Option<SoftMode> {
         let nv = self.scene.vertices.len();
         let soft = softest_vertex_motion(problem, &mut self.refine_normal)?;
+        // The problem is evaluated (with Jacobian) at the answer.
+        let shift = quantisation_shift(
+            problem,
+            layouts,
+            sensed,
+            frame,
+            &self.scene.module,
+            &soft.motion,
+            soft.stiffness,
+        );
         let norm = |m: &[f64; 3]| (m[0] * m[0] + m[1] * m[1] + m[2] * m[2]).sqrt();
         let (largest_vertex, largest) = soft.motion[..nv.min(soft.motion.len())]
             .iter()
@@ -499,6 +514,7 @@ impl Reconstructor {
                 .collect(),
             reading_change_ratio: if ratio.is_finite() { ratio } else { 0.0 },
             undetermined_mm,
+            quantisation_mm: shift.map(|a| a * largest * 1e3).filter(|mm| mm.is_finite()),
             iterations: soft.iterations,
             converged: soft.converged,
         })
@@ -802,6 +818,24 @@ impl Reconstructor {
                 let tri = [parts[j - 1], parts[j], parts[j + 1]];
                 prob.add_bend(term, [w, w * p.lateral_ratio], &tri, angles[j - 1], member);
             }
+            // With inner sensors every member keeps its turning rows, so that the pattern
+            // does not change between frames: a member with no turning known (a missing
+            // reading and no earlier one) holds a straight span at the missing weight.
+            if self.scene.sensors == Sensors::OuterInner {
+                let turning = prob.term("turning");
+                for span in [SegmentKind::SpanA, SegmentKind::SpanB] {
+                    if let Some(t) = span_turning(&p, layout, &angles, span) {
+                        let q = t.particles.map(|k| parts[k]);
+                        let row = prob.add_row(turning, weight[e] * t.weight, &q);
+                        prob.goals.push(Goal::Turning {
+                            row,
+                            rest: t.rest,
+                            member,
+                            delta: t.delta,
+                        });
+                    }
+                }
+            }
         }
         prob.max_step = 0.5
             * layouts
@@ -876,6 +910,210 @@ impl Reconstructor {
         (prob, outcome)
     }
 }
+
+/// The RMS amplitude, in units of `motion` (the softest motion, unit norm over the free
+/// vertices), by which the readings' quantisation moves the answer along that motion, at first
+/// order: with `H v = k v`, the answer's shift along `v` under a change `ds` of the readings is
+/// `-(v . dg/ds) ds / k`, `g` the energy's gradient. Each data row `i` (a span piece's length,
+/// a sensed bend's in-plane angle, a span's turning) contributes `w_i (J_i v) r_i'` times its
+/// rest's derivative to `v . dg/ds` (Gauss-Newton: the Jacobian's own change with the rest left
+/// out); the readings' errors are independent and uniform within a ladder cell, standard
+/// deviation `LADDER_RESOLUTION / sqrt 12`. Members without a reading in the frame contribute
+/// nothing. `None` when the stiffness is not positive or the sum is not finite.
+fn quantisation_shift(
+    problem: &Problem,
+    layouts: &[MemberLayout],
+    sensed: &[Sensed],
+    frame: &Frame,
+    p: &ModuleParams,
+    motion: &[[f64; 3]],
+    stiffness: f64,
+) -> Option<f64> {
+    if stiffness.is_nan() || stiffness <= 0.0 || stiffness.is_infinite() {
+        return None;
+    }
+    let jv = |row: usize| -> f64 {
+        let o = problem.row_offset[row];
+        problem
+            .particles_of(row)
+            .iter()
+            .enumerate()
+            .map(|(a, &q)| {
+                let (g, m) = (problem.jac[o + a], motion[q]);
+                g[0] * m[0] + g[1] * m[1] + g[2] * m[2]
+            })
+            .sum()
+    };
+    // Each member's interior points: (member, position in its polyline).
+    let mut owner = vec![None; problem.x.len()];
+    for (e, m) in problem.members.iter().enumerate().take(layouts.len()) {
+        let n = m.particles.len();
+        for (pos, &q) in m
+            .particles
+            .iter()
+            .enumerate()
+            .take(n.saturating_sub(1))
+            .skip(1)
+        {
+            owner[q] = Some((e, pos));
+        }
+    }
+    // Per member: the pull on the motion per unit of its sensed spans and turnings.
+    let mut pull = vec![[0.0f64; 4]; layouts.len()];
+    let has_reading = |e: usize| frame.edges.get(e).is_some_and(Option::is_some);
+    for g in &problem.goals {
+        match *g {
+            Goal::Distance { row, .. } => {
+                let ps = problem.particles_of(row);
+                let (e, k) = match (owner[ps[1]], owner[ps[0]]) {
+                    (Some((e, pos)), _) => (e, pos - 1),
+                    (None, Some((e, pos))) => (e, pos),
+                    _ => continue,
+                };
+                if !has_reading(e) {
+                    continue;
+                }
+                let segs = &layouts[e].segments;
+                let side = match segs.get(k).map(|s| s.0) {
+                    Some(SegmentKind::SpanA) => 0,
+                    Some(SegmentKind::SpanB) => 1,
+                    _ => continue,
+                };
+                let kind = segs[k].0;
+                let pieces = segs.iter().filter(|s| s.0 == kind).count().max(1) as f64;
+                pull[e][side] += problem.row_weight[row] * jv(row) / pieces;
+            }
+            Goal::Bend { row, member, .. } => {
+                if member >= layouts.len() || !has_reading(member) {
+                    continue;
+                }
+                if sensed[member].turning.is_none() {
+                    continue;
+                }
+                let Some((_, j)) = owner[problem.particles_of(row)[1]] else {
+                    continue;
+                };
+                let layout = &layouts[member];
+                let (da, db) = (
+                    layout.joint_angles(1.0, 0.0)[j - 1],
+                    layout.joint_angles(0.0, 1.0)[j - 1],
+                );
+                let f = problem.row_weight[row] * jv(row);
+                pull[member][2] += f * da;
+                pull[member][3] += f * db;
+            }
+            Goal::Turning {
+                row, member, delta, ..
+            } => {
+                if member >= layouts.len() || !has_reading(member) {
+                    continue;
+                }
+                let Some((_, first)) = owner[problem.particles_of(row)[1]] else {
+                    continue;
+                };
+                let side = match layouts[member].segments.get(first).map(|s| s.0) {
+                    Some(SegmentKind::SpanA) => 2,
+                    Some(SegmentKind::SpanB) => 3,
+                    _ => continue,
+                };
+                // r = t sqrt(2 / (s + 1)) with r^2 = 2 delta^2 (s - 1): dr/dt from r.
+                let r = problem.r[row];
+                let s = 1.0 + r * r / (2.0 * delta * delta);
+                let slope = 1.0 / (s * (2.0 / (s + 1.0)).sqrt());
+                pull[member][side] += problem.row_weight[row] * jv(row) * slope;
+            }
+            Goal::Coplanar { .. } | Goal::AnchorPlane { .. } => {}
+        }
+    }
+    let sum: f64 = reading_pulls(&pull, frame, p)
+        .iter()
+        .flatten()
+        .map(|c| c * c)
+        .sum();
+    let shift = sum.sqrt() * (LADDER_RESOLUTION / 12f64.sqrt()) / stiffness;
+    shift.is_finite().then_some(shift)
+}
+
+/// Each reading value's pull on the motion (in the order of [`Reading::values`]), from its
+/// member's pull per unit of sensed span and turning and how the sensed state follows the
+/// reading ([`Reading::sensed`]).
+fn reading_pulls(pull: &[[f64; 4]], frame: &Frame, p: &ModuleParams) -> Vec<Vec<f64>> {
+    frame
+        .edges
+        .iter()
+        .zip(pull)
+        .map(|(reading, c)| match reading {
+            Some(Reading::Length { .. }) => vec![0.5 * (c[0] + c[1])],
+            Some(Reading::Bands { inner: None, .. }) => vec![c[0], c[1]],
+            Some(Reading::Bands { inner: Some(_), .. }) => {
+                let (sa, ta) = (0.5 * c[0], c[2] / p.band_spacing);
+                let (sb, tb) = (0.5 * c[1], c[3] / p.band_spacing);
+                // values(): outer a, outer b, inner a, inner b.
+                vec![sa + ta, sb + tb, sa - ta, sb - tb]
+            }
+            None => Vec::new(),
+        })
+        .collect()
+}
+
+/// A span's turning row, as positions in its member's polyline (see [`span_turning`]).
+struct SpanTurning {
+    /// The rigid segment before the span (its two points), then the one after it.
+    particles: [usize; 4],
+    /// Rest turning: the sum of the joints' rest angles from the one segment to the other.
+    rest: f64,
+    /// Transition angle, radians.
+    delta: f64,
+    /// Row weight: the buckling moment over the transition angle.
+    weight: f64,
+}
+
+/// The turning row of one free span (`span`: [`SegmentKind::SpanA`] or `SpanB`) of a member
+/// laid out as `layout` with joint rest angles `angles`: the span's two bands hold its turning
+/// by their axial stiffness until the one in compression buckles, at the clamped Euler load
+/// `4 pi^2 EI_band / L^2` (`EI_band` half the pair's bending stiffness, `L` the span's length),
+/// a moment of that load times the band spacing; beyond it the turning changes at about that
+/// moment. The row is that yield smoothed over [`ModuleParams::turning_transition`] (a
+/// pseudo-Huber energy, `docs/bench.md`, "Where the model error comes from"). `None` when the
+/// span has no rigid segment on either side, or the transition is zero (no turning rows).
+fn span_turning(
+    p: &ModuleParams,
+    layout: &MemberLayout,
+    angles: &[f64],
+    span: SegmentKind,
+) -> Option<SpanTurning> {
+    let delta = p.turning_transition;
+    if delta.is_nan() || delta <= 0.0 || delta.is_infinite() {
+        return None;
+    }
+    let segs = &layout.segments;
+    let first = segs.iter().position(|s| s.0 == span)?;
+    let last = segs.iter().rposition(|s| s.0 == span)?;
+    if first == 0 || last + 1 >= segs.len() {
+        return None;
+    }
+    let rigid = |k: usize| matches!(segs[k].0, SegmentKind::Cylinder | SegmentKind::Guide);
+    if !rigid(first - 1) || !rigid(last + 1) {
+        return None;
+    }
+    let length: f64 = segs[first..=last].iter().map(|s| s.1).sum();
+    // Joint j sits at point j, between segments j - 1 and j: from the rigid segment before
+    // the span to the one after it, joints `first..=last + 1`.
+    let rest: f64 = angles.get(first - 1..=last)?.iter().sum();
+    let l = length.max(MIN_TURNING_SPAN);
+    let moment =
+        4.0 * std::f64::consts::PI.powi(2) * (0.5 * p.bending_stiffness) / (l * l) * p.band_spacing;
+    Some(SpanTurning {
+        particles: [first - 1, first, last + 1, last + 2],
+        rest,
+        delta,
+        weight: moment / delta,
+    })
+}
+
+/// Shortest span length the turning row's buckling moment is computed at, metres: below it
+/// (a span shorter than the module allows, from a bad reading) the moment is held there.
+const MIN_TURNING_SPAN: f64 = 0.01;
 
 /// Runs a solver, handling a problem with nothing free.
 fn run(

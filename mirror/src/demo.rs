@@ -63,9 +63,10 @@ pub struct MirrorSummary {
     pub solve_seconds: Vec<f64>,
     /// Frames received but passed over for a newer one (with `latest_only`).
     pub superseded: u64,
-    /// How many answers warned that the readings leave the shape undetermined: a motion of
-    /// the mesh beyond `SoftMode::WARN_MM` changes no band reading by one ladder cell (counted
-    /// only with `Options::softest_mode`, which computes that motion for every frame).
+    /// How many answers warned that the readings leave the shape undetermined
+    /// (`SoftMode::is_undetermined`: the softest motion changes no reading at first order,
+    /// or the readings' quantisation moves the answer beyond `SoftMode::WARN_MM` along it;
+    /// counted only with `Options::softest_mode`, which computes that motion for every frame).
     pub undetermined: u64,
     /// What its frame inbox accepted and refused.
     pub counts: Counts,
@@ -111,6 +112,14 @@ pub fn run_mirror(
             .solve(&m.value, &config.options)
             .map_err(|e| MirrorError::mesh(format!("reconstructing frame {}", m.stamp.seq), e))?;
         own.publish_geometry(&geometry, m.stamp.seq, Some(m.stamp.sent_ns))?;
+        if !geometry.converged {
+            tracing::warn!(
+                seq = m.stamp.seq,
+                iterations = geometry.iterations,
+                warnings = ?geometry.warnings,
+                "frame reconstructed without converging"
+            );
+        }
         summary.frames += 1;
         summary.converged += u64::from(geometry.converged);
         summary.undetermined += u64::from(

@@ -48,13 +48,18 @@ fn the_softest_mode_is_written_only_when_asked_for() {
     assert!(plain.residuals.softest_mode.is_none());
     let asked = reconstruct_wall(&["--softest-mode"]);
     let mode = asked.residuals.softest_mode.expect("asked for");
-    // The wall is anchored on three sides: its readings pin every motion within 10 cm, and
-    // the answer is the same as without the report.
+    // The wall is anchored on three sides: its readings see its softest motion at first
+    // order, their quantisation moves the answer along it by less than 10 cm, so it is not
+    // warned of; and the answer is the same as without the report.
     let mm = mode.undetermined_mm.expect("a reading changes");
+    assert!(mm > 0.0 && mm.is_finite(), "{mm}");
+    let q = mode.quantisation_mm.expect("computed");
     assert!(
-        mm > 0.0 && mm < meshtwin::geometry::SoftMode::WARN_MM,
-        "{mm}"
+        q > 0.0 && q < meshtwin::geometry::SoftMode::WARN_MM,
+        "{mode:?}"
     );
+    assert!(!mode.is_undetermined());
+    assert!(!asked.warnings.iter().any(|w| w.contains("undetermined")));
     assert_eq!(mode.vertex_motion.len(), asked.vertices.len());
     assert_eq!(asked.vertices, plain.vertices);
 }

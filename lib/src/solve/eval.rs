@@ -29,6 +29,23 @@ pub(crate) enum Goal {
         /// The member whose bending plane is used.
         member: usize,
     },
+    /// A free span's turning between its clamps: the in-plane angle, about `member`'s
+    /// bending-plane normal, from the direction `p1 - p0` (the rigid part before the span) to
+    /// `p3 - p2` (the rigid part after it), minus `rest`, on row `row` (particles p0..p3, then
+    /// the member's frame particles once linked). The row's residual is the pseudo-Huber
+    /// transform of that angle `t` with transition `delta`: `t sqrt(2 / (s + 1))`,
+    /// `s = sqrt(1 + (t / delta)^2)`, so that `1/2 w r^2 = w delta^2 (s - 1)`: quadratic
+    /// (`1/2 w t^2`) below `delta`, linear (`w delta |t|`) above it.
+    Turning {
+        /// The row.
+        row: usize,
+        /// Rest turning, radians.
+        rest: f64,
+        /// The member whose bending plane is used.
+        member: usize,
+        /// Transition angle of the pseudo-Huber transform, radians (> 0).
+        delta: f64,
+    },
     /// Coplanarity of `count` points (the vertex particle and its members' attachment points):
     /// rows `row..row + count`, row k the distance of point k from the least-squares plane.
     Coplanar {
@@ -233,6 +250,12 @@ impl Problem {
             match self.goals[g].clone() {
                 Goal::Distance { row, rest } => self.eval_distance(row, rest, jacobian),
                 Goal::Bend { row, rest, member } => self.eval_bend(row, rest, member, jacobian),
+                Goal::Turning {
+                    row,
+                    rest,
+                    member,
+                    delta,
+                } => self.eval_turning(row, rest, member, delta, jacobian),
                 Goal::Coplanar { row, count, vertex } => {
                     self.eval_coplanar(row, count, vertex, jacobian)
                 }
@@ -359,6 +382,42 @@ impl Problem {
         }
     }
 
+    fn eval_turning(&mut self, row: usize, rest: f64, member: usize, delta: f64, jacobian: bool) {
+        let o = self.row_offset[row];
+        let q: [usize; 4] = std::array::from_fn(|k| self.row_particles[o + k]);
+        let e1 = v3(self.x[q[1]]) - v3(self.x[q[0]]);
+        let e2 = v3(self.x[q[3]]) - v3(self.x[q[2]]);
+        let m = v3(self.member_normal[member]);
+        let cross = e1.cross(&e2);
+        let cdot = e1.dot(&e2);
+        let s_m = m.dot(&cross);
+        let d0 = s_m * s_m + cdot * cdot;
+        let end = self.row_offset[row + 1];
+        if jacobian {
+            self.jac[o..end].fill([0.0; 3]);
+        }
+        if d0 < 1e-30 {
+            self.r[row] = 0.0;
+            return;
+        }
+        let t = s_m.atan2(cdot) - rest;
+        let u = t / delta;
+        let s = (1.0 + u * u).sqrt();
+        let f = (2.0 / (s + 1.0)).sqrt();
+        self.r[row] = t * f;
+        if jacobian {
+            // d r / d t = 1 / (s f); d atan2(s_m, c) as in the bend rows, e1 and e2 apart.
+            let k = 1.0 / (s * f);
+            let g1 = (e2.cross(&m) * cdot - e2 * s_m) / d0 * k;
+            let g2 = (m.cross(&e1) * cdot - e1 * s_m) / d0 * k;
+            self.jac[o] = arr(-g1);
+            self.jac[o + 1] = arr(g1);
+            self.jac[o + 2] = arr(-g2);
+            self.jac[o + 3] = arr(g2);
+            self.add_frame_gradient(row, false, member, [cdot / d0 * k, 0.0], cross);
+        }
+    }
+
     fn eval_coplanar(&mut self, row: usize, count: usize, vertex: usize, jacobian: bool) {
         let o = self.row_offset[row];
         let pts: Vec<V3> = (0..count)
@@ -448,6 +507,44 @@ mod tests {
 
     /// Finite-difference check of every goal kind's Jacobian.
     #[test]
+    fn turning_row_energy_is_pseudo_huber() {
+        // A span turning by theta toward -z about the member's normal +y, from the direction
+        // 0 -> 1 to 2 -> 3; its energy is w delta^2 (s - 1), s = sqrt(1 + (t / delta)^2).
+        for (theta, rest, delta) in [(0.3, 0.1, 0.1), (-0.2, 0.05, 0.02), (0.1001, 0.1, 0.1)] {
+            let mut p = Problem::default();
+            let d = [f64::cos(theta), 0.0, -f64::sin(theta)];
+            for q in [
+                [0.0, 0.0, 0.0],
+                [0.1, 0.0, 0.0],
+                [0.2, 0.0, 0.0],
+                [0.2 + 0.1 * d[0], 0.0, 0.1 * d[2]],
+            ] {
+                p.add_particle(q, false);
+            }
+            p.members = vec![MemberFrame {
+                particles: vec![0, 1, 2, 3],
+                vertices: [0, 3],
+            }];
+            p.member_normal = vec![[0.0, 1.0, 0.0]];
+            p.member_lateral = vec![[0.0, 0.0, 1.0]];
+            let term = p.term("turning");
+            let row = p.add_row(term, 3.0, &[0, 1, 2, 3]);
+            p.goals.push(Goal::Turning {
+                row,
+                rest,
+                member: 0,
+                delta,
+            });
+            p.evaluate(true);
+            let t: f64 = theta - rest;
+            let s = (1.0 + (t / delta).powi(2)).sqrt();
+            assert!((p.energy() - 3.0 * delta * delta * (s - 1.0)).abs() < 1e-12);
+            // Below the transition the row is the angle itself, above it grows as its root.
+            assert!(p.r[row].abs() <= t.abs() + 1e-15);
+        }
+    }
+
+    #[test]
     fn jacobians_match_finite_differences() {
         let mut p = Problem::default();
         let pts = [
@@ -496,6 +593,14 @@ mod tests {
         });
         let r4 = p.add_bend(t, [1.0, 1.0], &[1, 0, 4], -0.2, 1);
         let r5 = p.add_bend(t, [1.0, 1.0], &[2, 3, 6], 1.5, 0);
+        // A span's turning from the direction 0 -> 1 to 2 -> 3, past its transition.
+        let r6 = p.add_row(t, 1.0, &[0, 1, 2, 3]);
+        p.goals.push(Goal::Turning {
+            row: r6,
+            rest: 0.05,
+            member: 0,
+            delta: 0.02,
+        });
         p.refresh();
         // Particle 6 turns the polyline at particle 3 by `turn` about member 0's normal and
         // tilts it by about `tilt` about its lateral axis (its frame does not depend on 6).
@@ -511,6 +616,7 @@ mod tests {
         // The member's frame is made of its ends and the face around vertex 0: its bend rows
         // now hold particles 0 and 4 too.
         assert_eq!(p.particles_of(r1), &[1, 2, 3, 0, 4]);
+        assert_eq!(p.particles_of(r6), &[0, 1, 2, 3, 4]);
         p.evaluate(true);
         let base_r = p.r.clone();
         let jac = p.jac.clone();

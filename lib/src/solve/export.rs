@@ -47,6 +47,21 @@ pub enum ExportedGoal {
         /// Weight of the lateral row.
         lateral_weight: f64,
     },
+    /// A free span's turning between its clamps: the in-plane angle `t`, about the member's
+    /// bending-plane normal, from `x_1 - x_0` to `x_3 - x_2`, minus `rest`, through the
+    /// pseudo-Huber transform `r = t sqrt(2 / (s + 1))`, `s = sqrt(1 + (t / delta)^2)`.
+    Turning {
+        /// `[p0, p1, p2, p3]`.
+        particles: [usize; 4],
+        /// Rest turning, radians.
+        rest: f64,
+        /// The member whose bending plane is used.
+        member: usize,
+        /// Transition angle, radians.
+        delta: f64,
+        /// Row weight.
+        weight: f64,
+    },
     /// Distances of the points from their least-squares plane, one row per point.
     Coplanar {
         /// The vertex particle, then its members' attachment points.
@@ -116,6 +131,21 @@ impl ExportedProblem {
                         member,
                         weight: w(row),
                         lateral_weight: w(row + 1),
+                    }
+                }
+                Goal::Turning {
+                    row,
+                    rest,
+                    member,
+                    delta,
+                } => {
+                    let p = prob.particles_of(row);
+                    ExportedGoal::Turning {
+                        particles: [p[0], p[1], p[2], p[3]],
+                        rest,
+                        member,
+                        delta,
+                        weight: w(row),
                     }
                 }
                 Goal::Coplanar { row, vertex, .. } => ExportedGoal::Coplanar {
@@ -210,6 +240,29 @@ impl ExportedProblem {
                         return None;
                     }
                     prob.add_bend(term, [*weight, *lateral_weight], particles, *rest, *member);
+                }
+                ExportedGoal::Turning {
+                    particles,
+                    rest,
+                    member,
+                    delta,
+                    weight,
+                } => {
+                    if !ok(particles)
+                        || *member >= self.members.len()
+                        || delta.is_nan()
+                        || *delta <= 0.0
+                        || delta.is_infinite()
+                    {
+                        return None;
+                    }
+                    let row = prob.add_row(term, *weight, particles);
+                    prob.goals.push(Goal::Turning {
+                        row,
+                        rest: *rest,
+                        member: *member,
+                        delta: *delta,
+                    });
                 }
                 ExportedGoal::Coplanar {
                     particles,

@@ -164,6 +164,13 @@ impl Problem {
                 member_of_row[row + 1] = member;
                 in_plane[row] = true;
             }
+            if let Goal::Turning { row, member, .. } = *g
+                && member < self.members.len()
+                && row < rows
+            {
+                member_of_row[row] = member;
+                in_plane[row] = true;
+            }
         }
         links.row_slot = vec![usize::MAX; rows];
         let mut offset = Vec::with_capacity(rows + 1);

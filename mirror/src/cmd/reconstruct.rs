@@ -57,7 +57,8 @@ pub struct ReconstructArgs {
     #[arg(long, value_enum, default_value = "linked")]
     pub frames: FramesArg,
     /// Also report the answer's softest vertex motion and how far the readings leave it
-    /// undetermined (`softest_mode` in the geometry's residuals; warned beyond 10 mm).
+    /// undetermined (`softest_mode` in the geometry's residuals; warned where no reading
+    /// sees it at first order or their quantisation moves the answer beyond 10 cm along it).
     #[arg(long)]
     pub softest_mode: bool,
 }
@@ -127,15 +128,19 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
     );
     if let Some(mode) = &geometry.residuals.softest_mode {
         eprintln!(
-            "softest motion: {:.3e} J/m^2, {:.3e} J at 10 mm of vertex {}; readings change {:.3} mm per mm, {}",
+            "softest motion: {:.3e} J/m^2, {:.3e} J at 10 mm of vertex {}; readings change {:.3} mm per mm, {}; their quantisation moves it {}",
             mode.stiffness,
             mode.energy_at_10mm,
             mode.largest_vertex,
             mode.reading_change_ratio,
             mode.undetermined_mm.map_or(
                 "no reading changes at first order".to_string(),
-                |mm| format!("{mm:.1} mm undetermined")
-            )
+                |mm| format!("{mm:.1} mm to a ladder cell")
+            ),
+            mode.quantisation_mm
+                .map_or("an unknown distance".to_string(), |q| format!(
+                    "{q:.1} mm RMS"
+                ))
         );
     }
     for w in &geometry.warnings {
