@@ -148,6 +148,16 @@ pub(crate) struct Problem {
     pub final_shift: Vec<f64>,
 }
 
+/// The gradients of the turn `atan2(m . (e1 x e2), e1 . e2)` about the unit axis `m` with
+/// respect to `e1` and `e2`, given `cdot = e1 . e2`, `s_m = m . (e1 x e2)` and
+/// `d0 = s_m^2 + cdot^2 > 0`: `d atan2(s, c) = (c ds - s dc) / (s^2 + c^2)`.
+fn turn_gradients(e1: V3, e2: V3, m: V3, cdot: f64, s_m: f64, d0: f64) -> (V3, V3) {
+    (
+        (e2.cross(&m) * cdot - e2 * s_m) / d0,
+        (m.cross(&e1) * cdot - e1 * s_m) / d0,
+    )
+}
+
 fn v3(a: [f64; 3]) -> V3 {
     V3::new(a[0], a[1], a[2])
 }
@@ -347,9 +357,7 @@ impl Problem {
         } else {
             self.r[row] = s_m.atan2(cdot) - rest;
             if jacobian {
-                // d atan2(s, c) = (c ds - s dc) / (s^2 + c^2)
-                let g1 = (e2.cross(&m) * cdot - e2 * s_m) / d0;
-                let g2 = (m.cross(&e1) * cdot - e1 * s_m) / d0;
+                let (g1, g2) = turn_gradients(e1, e2, m, cdot, s_m, d0);
                 self.jac[ro] = arr(-g1);
                 self.jac[ro + 1] = arr(g1 - g2);
                 self.jac[ro + 2] = arr(g2);
@@ -406,10 +414,10 @@ impl Problem {
         let f = (2.0 / (s + 1.0)).sqrt();
         self.r[row] = t * f;
         if jacobian {
-            // d r / d t = 1 / (s f); d atan2(s_m, c) as in the bend rows, e1 and e2 apart.
+            // d r / d t = 1 / (s f); the turn's gradients as in the bend rows, e1 and e2 apart.
             let k = 1.0 / (s * f);
-            let g1 = (e2.cross(&m) * cdot - e2 * s_m) / d0 * k;
-            let g2 = (m.cross(&e1) * cdot - e1 * s_m) / d0 * k;
+            let (g1, g2) = turn_gradients(e1, e2, m, cdot, s_m, d0);
+            let (g1, g2) = (g1 * k, g2 * k);
             self.jac[o] = arr(-g1);
             self.jac[o + 1] = arr(g1);
             self.jac[o + 2] = arr(-g2);
@@ -505,7 +513,6 @@ impl Problem {
 mod tests {
     use super::*;
 
-    /// Finite-difference check of every goal kind's Jacobian.
     #[test]
     fn turning_row_energy_is_pseudo_huber() {
         // A span turning by theta toward -z about the member's normal +y, from the direction
@@ -544,6 +551,7 @@ mod tests {
         }
     }
 
+    /// Finite-difference check of every goal kind's Jacobian.
     #[test]
     fn jacobians_match_finite_differences() {
         let mut p = Problem::default();
