@@ -10,13 +10,14 @@ use crate::error::{Error, Result};
 
 impl SoftMode {
     /// Warned when the readings leave more than this much motion of a vertex undetermined,
-    /// mm: ten centimetres, fifty ladder cells. The measure is the readings' alone: the
-    /// paper's wall, anchored on three sides, has as its softest motion a flap of its free
-    /// lower edge that its bands see at about 0.02 mm per millimetre (about 11 cm per cell,
-    /// so it is warned of), while its energy holds it at 0.09 J for 10 mm, ten thousand
-    /// times what holds a cylinder anchored only at its bottom, which twists, or a sheet
-    /// anchored along one side, which shears, without any reading changing at first order
-    /// (`docs/bench.md`, "Softest motion").
+    /// mm: ten centimetres, fifty ladder cells, against [`SoftMode::quantisation_mm`] (or,
+    /// where that is absent, [`SoftMode::undetermined_mm`]). The paper's wall, anchored on
+    /// three sides, has as its softest motion a flap of its free lower edge that its bands see
+    /// at about 0.02 mm per millimetre (about 11 cm per cell) while its energy holds it at
+    /// 0.09 J for 10 mm, so that the readings' quantisation moves it about 2 cm: not warned
+    /// of. A cylinder anchored only at its bottom twists, and a sheet anchored along one side
+    /// shears, without any reading changing at first order: warned of (`docs/bench.md`,
+    /// "Span turning rows" and "Softest motion").
     pub const WARN_MM: f64 = 100.0;
 
     /// Whether the readings leave the shape undetermined along this motion: no reading

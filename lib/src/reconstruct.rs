@@ -831,7 +831,7 @@ impl Reconstructor {
                             row,
                             rest: t.rest,
                             member,
-                            delta: t.delta,
+                            delta: p.turning_transition,
                         });
                     }
                 }
@@ -1062,8 +1062,6 @@ struct SpanTurning {
     particles: [usize; 4],
     /// Rest turning: the sum of the joints' rest angles from the one segment to the other.
     rest: f64,
-    /// Transition angle, radians.
-    delta: f64,
     /// Row weight: the buckling moment over the transition angle.
     weight: f64,
 }
@@ -1074,7 +1072,7 @@ struct SpanTurning {
 /// `4 pi^2 EI_band / L^2` (`EI_band` half the pair's bending stiffness, `L` the span's length),
 /// a moment of that load times the band spacing; beyond it the turning changes at about that
 /// moment. The row is that yield smoothed over [`ModuleParams::turning_transition`] (a
-/// pseudo-Huber energy, `docs/bench.md`, "Where the model error comes from"). `None` when the
+/// pseudo-Huber energy, `docs/bench.md`, "Span turning rows"). `None` when the
 /// span has no rigid segment on either side, or the transition is zero (no turning rows).
 fn span_turning(
     p: &ModuleParams,
@@ -1106,7 +1104,6 @@ fn span_turning(
     Some(SpanTurning {
         particles: [first - 1, first, last + 1, last + 2],
         rest,
-        delta,
         weight: moment / delta,
     })
 }
