@@ -1020,7 +1020,9 @@ fn quantisation_shift(
                 let r = problem.r[row];
                 let s = 1.0 + r * r / (2.0 * delta * delta);
                 let slope = 1.0 / (s * (2.0 / (s + 1.0)).sqrt());
-                pull[member][side] += problem.row_weight[row] * jv(row) * slope;
+                // The energy's curvature in t, as the assembled stiffness has it.
+                pull[member][side] +=
+                    problem.row_weight[row] * problem.row_curvature[row] * jv(row) * slope;
             }
             Goal::Coplanar { .. } | Goal::AnchorPlane { .. } => {}
         }

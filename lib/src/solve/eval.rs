@@ -100,6 +100,12 @@ pub(crate) struct Problem {
     pub row_cap: Vec<f64>,
     /// Shift added to each row's residual (the multiplier over the penalty, `f / c`).
     pub row_shift: Vec<f64>,
+    /// Scale of each row's Gauss-Newton term `w J^T J` in the assembled matrix, 1 but for a
+    /// row whose residual is a transform `r(t)` of a measure `t` with a known energy
+    /// curvature: there it makes the term `E''(t) dt dt^T` (a span turning row past its
+    /// transition, where `w r'(t)^2` would be many times too stiff). Set by evaluation with
+    /// Jacobian; the gradient `w r J` is not scaled.
+    pub row_curvature: Vec<f64>,
     /// Row k's particles are `row_particles[row_offset[k]..row_offset[k + 1]]`.
     pub row_offset: Vec<usize>,
     /// Particles of all rows, concatenated.
@@ -158,6 +164,17 @@ fn turn_gradients(e1: V3, e2: V3, m: V3, cdot: f64, s_m: f64, d0: f64) -> (V3, V
     )
 }
 
+/// Least scale of a span turning row's Gauss-Newton term in the assembled matrix
+/// ([`Problem::row_curvature`]). Below it the row's stiffness is its energy's own curvature:
+/// the Gauss-Newton term of the transformed residual is `s^3 / 2` times that past the
+/// transition, and a nearly flat frame of ladder readings (turnings a 0.04 rad cell apart)
+/// crawled to its 200-iteration budget at steps ten times too short. The floor (reached 2.4
+/// transitions past the rest) because far past it the curvature, `delta^2 / |t|^3`, changes by
+/// orders within one step: with no floor two stability cases (every member at 56 cm, the
+/// contradictory lengths) crawled to their budget instead (`docs/bench.md`, "Turning rows'
+/// curvature").
+pub(crate) const TURNING_CURVATURE_FLOOR: f64 = 0.25;
+
 fn v3(a: [f64; 3]) -> V3 {
     V3::new(a[0], a[1], a[2])
 }
@@ -200,6 +217,7 @@ impl Problem {
         self.row_true_weight.push(weight);
         self.row_cap.push(f64::INFINITY);
         self.row_shift.push(0.0);
+        self.row_curvature.push(1.0);
         self.row_particles.extend_from_slice(particles);
         self.row_offset.push(self.row_particles.len());
         self.row_term.len() - 1
@@ -414,6 +432,10 @@ impl Problem {
         let f = (2.0 / (s + 1.0)).sqrt();
         self.r[row] = t * f;
         if jacobian {
+            // The energy's own curvature in t, E'' = (w delta^2)(1 / delta^2 s^3), over the
+            // Gauss-Newton one, w r'^2 = w / (s f)^2: 2 / (s (s + 1)), 1 at t = 0 and about
+            // 2 delta^2 / t^2 past the transition, held at or above TURNING_CURVATURE_FLOOR.
+            self.row_curvature[row] = (2.0 / (s * (s + 1.0))).max(TURNING_CURVATURE_FLOOR);
             // d r / d t = 1 / (s f); the turn's gradients as in the bend rows, e1 and e2 apart.
             let k = 1.0 / (s * f);
             let (g1, g2) = turn_gradients(e1, e2, m, cdot, s_m, d0);
@@ -517,7 +539,12 @@ mod tests {
     fn turning_row_energy_is_pseudo_huber() {
         // A span turning by theta toward -z about the member's normal +y, from the direction
         // 0 -> 1 to 2 -> 3; its energy is w delta^2 (s - 1), s = sqrt(1 + (t / delta)^2).
-        for (theta, rest, delta) in [(0.3, 0.1, 0.1), (-0.2, 0.05, 0.02), (0.1001, 0.1, 0.1)] {
+        for (theta, rest, delta) in [
+            (0.3, 0.1, 0.1),
+            (-0.2, 0.05, 0.02),
+            (0.1001, 0.1, 0.1),
+            (0.25, 0.1, 0.1),
+        ] {
             let mut p = Problem::default();
             let d = [f64::cos(theta), 0.0, -f64::sin(theta)];
             for q in [
@@ -548,6 +575,33 @@ mod tests {
             assert!((p.energy() - 3.0 * delta * delta * (s - 1.0)).abs() < 1e-12);
             // Below the transition the row is the angle itself, above it grows as its root.
             assert!(p.r[row].abs() <= t.abs() + 1e-15);
+            // The assembled term along a turn of the last segment, w c (J v)^2 with c the
+            // row's curvature scale, is the energy's second derivative in the turn (by
+            // central differences), not the Gauss-Newton w (J v)^2, down to the floor.
+            let o = p.row_offset[row];
+            let v = [-0.1 * theta.sin(), 0.0, -0.1 * theta.cos()];
+            let jv: f64 = (0..3).map(|c| p.jac[o + 3][c] * v[c]).sum();
+            let (assembled, gauss_newton) = (3.0 * p.row_curvature[row] * jv * jv, 3.0 * jv * jv);
+            let energy_at = |a: f64| {
+                let mut q = p.clone();
+                q.x[3] = [0.2 + 0.1 * a.cos(), 0.0, -0.1 * a.sin()];
+                q.evaluate(false);
+                q.energy()
+            };
+            let h = 1e-4;
+            let fd =
+                (energy_at(theta + h) - 2.0 * energy_at(theta) + energy_at(theta - h)) / (h * h);
+            let expected = fd.max(TURNING_CURVATURE_FLOOR * gauss_newton);
+            assert!(
+                (assembled - expected).abs() < 1e-5 * expected.abs().max(1.0),
+                "theta {theta}: assembled {assembled}, energy's {fd}, Gauss-Newton {gauss_newton}"
+            );
+            if (t / delta).abs() > 1.0 {
+                assert!(
+                    gauss_newton > 1.5 * fd,
+                    "past the transition Gauss-Newton is stiffer"
+                );
+            }
         }
     }
 

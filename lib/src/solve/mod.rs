@@ -115,6 +115,14 @@ const MAX_OUTER: usize = 30;
 /// then converges too slowly to be worth its rounds (see [`augmented_lagrangian`]).
 const SLOW_ROUND: f64 = 0.5;
 
+/// Most multiplier rounds the fast solver runs before it solves the physical problem. The
+/// rounds after the second contracted quickly (a move a seventh of the last) but each cost two
+/// or three iterations that the physical solve, started from where the second left, did not
+/// need: the warm wall 17 to 13 iterations, the seven `model_diag` scenes' 63 solves 945 to
+/// 906 in all, the same answers (`docs/bench.md`, "Turning rows' curvature"). One round only
+/// left the cylinder's 2 mm readings unconverged in 200.
+const FAST_ROUNDS: usize = 2;
+
 /// Runs the solver with the stiff rows (weight above their cap) handled by the method of
 /// multipliers: each stiff row of weight `w` is minimised with the weight
 /// `c~ = w c / (w + c)` (c its cap) and its residual shifted by `f / c`, and after each inner
@@ -128,7 +136,8 @@ const SLOW_ROUND: f64 = 0.5;
 /// readings give): on the wall the multipliers moved by 0.6 to 0.85 of the last move per
 /// round, and the loop stopped, on a move below the tolerance, about 0.75 mm short of the
 /// physical minimum. The fast solver therefore runs the rounds only while they contract
-/// quickly (each move below [`SLOW_ROUND`] of the last), and then solves the physical
+/// quickly (each move below [`SLOW_ROUND`] of the last), at most [`FAST_ROUNDS`] of them, and
+/// then solves the physical
 /// problem (true weights, no shifts) directly from where they left it: Newton on the stiff
 /// rows from a point where their forces are nearly balanced. Its certificate is the physical
 /// problem's. The baseline (dynamic relaxation, whose block-Jacobi steps do suffer the
@@ -212,7 +221,9 @@ fn augmented_lagrangian(
             physical_done = solver == Solver::Dr;
             break;
         }
-        if solver == Solver::Fast && round > 0 && moved > SLOW_ROUND * last_moved {
+        if solver == Solver::Fast
+            && (round + 1 >= FAST_ROUNDS || (round > 0 && moved > SLOW_ROUND * last_moved))
+        {
             break;
         }
         last_moved = moved;

@@ -258,6 +258,7 @@ impl NormalEquations {
         let mut k = 0;
         while k < p.rows() {
             // A row and, when it has the same particles, the next one (weight 0 otherwise).
+            // The gradient's weights, and the matrix's (scaled by each row's curvature).
             let twin = self.twin[k];
             let w = p.row_weight[k];
             let r = p.r[k];
@@ -266,6 +267,12 @@ impl NormalEquations {
                 (p.row_weight[k + 1], p.r[k + 1], p.row_offset[k + 1])
             } else {
                 (0.0, 0.0, o)
+            };
+            let wm = w * p.row_curvature[k];
+            let wm2 = if twin {
+                w2 * p.row_curvature[k + 1]
+            } else {
+                0.0
             };
             let parts = p.particles_of(k);
             let mut pair = self.pair_offset[k];
@@ -302,7 +309,7 @@ impl NormalEquations {
                     for y in 0..3 {
                         let col_start = self.col_ptr[3 * c + y] + q3 - y;
                         let first = if same { y } else { 0 };
-                        let (wy, w2y) = (w * gc[y], w2 * hc[y]);
+                        let (wy, w2y) = (wm * gc[y], wm2 * hc[y]);
                         // Distinct particles have distinct unknowns, so `same` means a
                         // particle paired with itself: its diagonal block gets g g^T.
                         for x in first..3 {
