@@ -118,9 +118,10 @@ const SLOW_ROUND: f64 = 0.5;
 /// Most multiplier rounds the fast solver runs before it solves the physical problem. The
 /// rounds after the second contracted quickly (a move a seventh of the last) but each cost two
 /// or three iterations that the physical solve, started from where the second left, did not
-/// need: the warm wall 17 to 13 iterations, the seven `model_diag` scenes' 63 solves 945 to
-/// 906 in all, the same answers (`docs/bench.md`, "Turning rows' curvature"). One round only
-/// left the cylinder's 2 mm readings unconverged in 200.
+/// need: with the turning rows' curvature, the seven `model_diag` scenes' 21 full-pipeline
+/// solves 945 to 906 iterations in all, the wall 22 / 17 to 19 / 13 cold / warm, the same
+/// answers (`docs/bench.md`, "Turning rows' curvature"). One round only left the cylinder's
+/// 2 mm readings unconverged in 200.
 const FAST_ROUNDS: usize = 2;
 
 /// Runs the solver with the stiff rows (weight above their cap) handled by the method of
@@ -137,11 +138,10 @@ const FAST_ROUNDS: usize = 2;
 /// round, and the loop stopped, on a move below the tolerance, about 0.75 mm short of the
 /// physical minimum. The fast solver therefore runs the rounds only while they contract
 /// quickly (each move below [`SLOW_ROUND`] of the last), at most [`FAST_ROUNDS`] of them, and
-/// then solves the physical
-/// problem (true weights, no shifts) directly from where they left it: Newton on the stiff
-/// rows from a point where their forces are nearly balanced. Its certificate is the physical
-/// problem's. The baseline (dynamic relaxation, whose block-Jacobi steps do suffer the
-/// stiffness ratio) keeps the rounds to the end.
+/// then solves the physical problem (true weights, no shifts) directly from where they left
+/// it: Newton on the stiff rows from a point where their forces are nearly balanced. Its
+/// certificate is the physical problem's. The baseline (dynamic relaxation, whose
+/// block-Jacobi steps do suffer the stiffness ratio) keeps the rounds to the end.
 fn augmented_lagrangian(
     solver: Solver,
     p: &mut Problem,
