@@ -306,6 +306,22 @@ fn scenario(acl: bool) -> Observed {
 
     let frames_key = ka.key(net::Kind::Frames);
     let status_key = ka.key(net::Kind::Status);
+    // Another client's puts reach B through the router before anything is counted: A's
+    // second session (allowed with or without the ACL) probes until B has one. In one run B
+    // saw none of C's marks nor of this session's while A saw all of them: the route from
+    // the router's other clients to B was not yet in place.
+    let deadline = Instant::now() + WAIT;
+    let mut routed = false;
+    while !routed && Instant::now() < deadline {
+        sa2.put(&status_key, "probe")
+            .congestion_control(CongestionControl::Block)
+            .wait()
+            .unwrap();
+        while let Ok(Some(s)) = b_sub.recv_timeout(Duration::from_millis(200)) {
+            routed |= s.payload().to_bytes().as_ref() == b"probe";
+        }
+    }
+    assert!(routed, "B never saw A's second session's probe");
     // Blocking puts: a put's default congestion control drops a message it cannot queue
     // within a millisecond, and on a loaded machine a mark was lost that way (B saw 1 of 3):
     // what is counted here is the ACL's doing only.
