@@ -159,6 +159,27 @@ impl Scene {
         self.anchors.binary_search(&v).is_ok()
     }
 
+    /// The edges whose vertex-to-vertex distance in the scene's own (starting) geometry lies
+    /// outside the T-Module's length range (`module.min_length..=module.max_length`), each
+    /// with that distance, metres. Not an error: the readings set the lengths, and a start may
+    /// be flat or coarse. But anchors hold their scene positions, so a frame whose anchors are
+    /// further apart than modules reach cannot be met; and a whole scene outside the range
+    /// usually means a file in other units (millimetres) than metres.
+    pub fn edges_outside_module_range(&self) -> Vec<(usize, f64)> {
+        let (lo, hi) = (self.module.min_length, self.module.max_length);
+        self.topology
+            .edges()
+            .iter()
+            .enumerate()
+            .filter_map(|(e, edge)| {
+                let [a, b] = edge.vertices.map(|v| self.vertices[v]);
+                let d =
+                    ((b[0] - a[0]).powi(2) + (b[1] - a[1]).powi(2) + (b[2] - a[2]).powi(2)).sqrt();
+                (d < lo || d > hi).then_some((e, d))
+            })
+            .collect()
+    }
+
     /// Reads and validates a scene document.
     pub fn read(reader: impl Read) -> Result<Self> {
         let doc: SceneDoc = crate::format::read_tagged(reader, "scene", SCENE_FORMAT)?;
@@ -266,5 +287,30 @@ mod tests {
             let err = Scene::read(text.as_bytes()).unwrap_err().to_string();
             assert!(err.contains(needle), "{text:?}: {err}");
         }
+    }
+
+    #[test]
+    fn edges_outside_the_module_range_are_listed_with_their_length() {
+        let wall = crate::generate::wall();
+        assert!(wall.edges_outside_module_range().is_empty());
+        // The same wall in millimetres: every module 1000 times too long.
+        let mut mm = wall.clone();
+        mm.vertices.iter_mut().flatten().for_each(|c| *c *= 1000.0);
+        let out = mm.edges_outside_module_range();
+        assert_eq!(out.len(), mm.edge_count());
+        assert!(out.iter().all(|&(_, d)| d > 100.0));
+        // One vertex pulled in: only the edges at it fall short.
+        let mut near = wall.clone();
+        let v = 2;
+        let incident = near.topology().vertex_edges(v).to_vec();
+        let towards = near.topology().other_vertex(incident[0], v);
+        let t = near.vertices[towards];
+        near.vertices[v] = [t[0] + 0.1, t[1], t[2]];
+        let out = near.edges_outside_module_range();
+        assert!(
+            out.iter()
+                .any(|&(e, d)| e == incident[0] && (d - 0.1).abs() < 1e-12)
+        );
+        assert!(out.iter().all(|(e, _)| incident.contains(e)));
     }
 }

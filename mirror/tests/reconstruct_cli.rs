@@ -199,3 +199,56 @@ fn bad_input_is_refused_clearly_and_leaves_nothing() {
         assert!(!out, "{name}: left an output file");
     }
 }
+
+/// A 2 x 2 quad grid, 300 units apart: millimetres when read as metres are not.
+const OBJ_MM: &str = "v 0 0 0\nv 300 0 0\nv 600 0 0\nv 0 0 300\nv 300 0 300\nv 600 0 300\n\
+v 0 0 600\nv 300 0 600\nv 600 0 600\nf 1 2 5 4\nf 2 3 6 5\nf 4 5 8 7\nf 5 6 9 8\n";
+
+/// Runs `meshtwin generate obj` on `obj` with extra arguments: (success, stderr, the scene).
+fn generate_obj(obj: &str, extra: &[&str]) -> (bool, String, Option<meshtwin::Scene>) {
+    let dir = tempfile::tempdir().unwrap();
+    let (file, out) = (dir.path().join("m.obj"), dir.path().join("s.json"));
+    std::fs::write(&file, obj).unwrap();
+    let o = meshtwin()
+        .args(["generate", "obj"])
+        .arg(&file)
+        .args(extra)
+        .arg("--out")
+        .arg(&out)
+        .env("RUST_LOG", "warn")
+        .output()
+        .unwrap();
+    let scene = std::fs::File::open(&out)
+        .ok()
+        .map(|f| meshtwin::Scene::read(f).unwrap());
+    (
+        o.status.success(),
+        String::from_utf8_lossy(&o.stderr).into_owned(),
+        scene,
+    )
+}
+
+#[test]
+fn an_obj_in_millimetres_is_warned_of_and_scaled_on_request() {
+    let (ok, err, scene) = generate_obj(OBJ_MM, &["--anchors", "0,1,2"]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("12 of 12 modules are 300.000 m") && err.contains("--scale"),
+        "{err}"
+    );
+    assert_eq!(scene.unwrap().vertices[8], [600.0, 0.0, 600.0]);
+    let (ok, err, scene) = generate_obj(OBJ_MM, &["--anchors", "0,1,2", "--scale", "0.001"]);
+    assert!(ok, "{err}");
+    assert!(!err.contains("outside"), "{err}");
+    let scene = scene.unwrap();
+    assert!(scene.edges_outside_module_range().is_empty());
+    assert!((scene.vertices[8][0] - 0.6).abs() < 1e-12);
+    assert_eq!(scene.anchors, vec![0, 1, 2]);
+    for bad in ["0", "-0.001", "nan"] {
+        let (ok, err, scene) = generate_obj(OBJ_MM, &[&format!("--scale={bad}")]);
+        assert!(
+            !ok && err.contains("--scale") && scene.is_none(),
+            "{bad}: {err}"
+        );
+    }
+}

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use meshtwin::generate::{Grid, Sides, cylinder, obj_scene, wall};
+use meshtwin::generate::{Grid, Sides, cylinder, read_obj_quads, wall};
 use meshtwin::{ModuleParams, Scene, Sensors};
 
 use super::atomic::write_atomic;
@@ -57,6 +57,9 @@ pub enum GenerateKind {
         /// Only outer bands carry sensors.
         #[arg(long)]
         outer_only: bool,
+        /// Units of the file: metres per OBJ unit (0.001 for millimetres).
+        #[arg(long, default_value_t = 1.0)]
+        scale: f64,
     },
 }
 
@@ -93,6 +96,35 @@ fn sensors(outer_only: bool) -> Sensors {
     }
 }
 
+/// Warns (`from_file`: with the `--scale` hint) when modules of the scene's starting geometry are shorter or longer than a T-Module
+/// reaches (anchors hold their positions; a whole scene out of range is usually a file in
+/// millimetres).
+pub fn warn_outside_module_range(scene: &Scene, from_file: bool) {
+    let out = scene.edges_outside_module_range();
+    let Some(&(short_e, short)) = out.iter().min_by(|a, b| a.1.total_cmp(&b.1)) else {
+        return;
+    };
+    let Some(&(long_e, long)) = out.iter().max_by(|a, b| a.1.total_cmp(&b.1)) else {
+        return;
+    };
+    let m = &scene.module;
+    let hint = if from_file {
+        "; if the file is in other units than metres, give --scale (0.001 for millimetres)"
+    } else {
+        ""
+    };
+    tracing::warn!(
+        "{} of {} modules are {:.3} m (edge {short_e}) to {:.3} m (edge {long_e}) vertex to vertex \
+         in the scene, outside the T-Module's {}..{} m: anchors hold these positions{hint}",
+        out.len(),
+        scene.edge_count(),
+        short,
+        long,
+        m.min_length,
+        m.max_length
+    );
+}
+
 /// Runs the subcommand.
 pub fn run(args: &GenerateArgs) -> Result<()> {
     let scene: Scene = match &args.kind {
@@ -118,11 +150,20 @@ pub fn run(args: &GenerateArgs) -> Result<()> {
             file,
             anchors,
             outer_only,
+            scale,
         } => {
+            if !(scale.is_finite() && *scale > 0.0) {
+                anyhow::bail!("--scale {scale}: metres per OBJ unit must be a positive number");
+            }
             let f = std::fs::File::open(file)
                 .with_context(|| format!("cannot open {}", file.display()))?;
-            obj_scene(
-                f,
+            let (mut vertices, faces) =
+                read_obj_quads(f).with_context(|| format!("OBJ file {}", file.display()))?;
+            vertices.iter_mut().flatten().for_each(|c| *c *= scale);
+            Scene::new(
+                vertices,
+                None,
+                &faces,
                 anchors.clone(),
                 sensors(*outer_only),
                 ModuleParams::default(),
@@ -130,6 +171,7 @@ pub fn run(args: &GenerateArgs) -> Result<()> {
             .with_context(|| format!("OBJ file {}", file.display()))?
         }
     };
+    warn_outside_module_range(&scene, matches!(args.kind, GenerateKind::Obj { .. }));
     match &args.out {
         Some(path) => write_atomic(path, |w| {
             scene.write(w)?;
