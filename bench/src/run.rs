@@ -4,7 +4,7 @@
 use std::time::Instant;
 
 use meshtwin::module::{MemberLayout, SegmentKind};
-use meshtwin::{Frame, Geometry, Options, Reconstructor, Solver, Variant};
+use meshtwin::{Checkpoint, Frame, Geometry, Options, Reconstructor, Solver, Variant};
 use serde::{Deserialize, Serialize};
 
 use crate::alloc;
@@ -22,7 +22,8 @@ pub struct Run {
     /// `"coarse"` or `"full"`.
     pub variant: String,
     /// `"cold"` (from the scene's starting geometry) or `"warm"` (from the reconstruction of
-    /// the previous sculpting step).
+    /// the previous sculpting step, as in a stream: the reconstructor's state after it,
+    /// multipliers included).
     pub start: String,
     /// Iteration budget of each pass (for scipy, `max_nfev`); `None`: the solver's default.
     pub budget: Option<usize>,
@@ -135,24 +136,25 @@ fn yes() -> bool {
     true
 }
 
-/// A reconstructor that has reconstructed `before` with `variant` converged, so that the next
-/// frame starts warm.
+/// A reconstructor that has reconstructed `before` with `variant`, and the state it carries
+/// to the next frame (its result, and the fast solver's multipliers), so that every repeat of
+/// a warm run starts as the next frame of a stream does.
 fn warmed(
     scenario: &Scenario,
     before: &Frame,
     variant: Variant,
-) -> Result<(Reconstructor, Geometry)> {
+) -> Result<(Reconstructor, Checkpoint)> {
     let mut r = Reconstructor::new(scenario.scene.clone());
-    let g = r
-        .solve(
-            before,
-            &Options {
-                variant,
-                ..Options::default()
-            },
-        )
-        .map_err(|e| BenchError::reconstruct(&scenario.name, e))?;
-    Ok((r, g))
+    r.solve(
+        before,
+        &Options {
+            variant,
+            ..Options::default()
+        },
+    )
+    .map_err(|e| BenchError::reconstruct(&scenario.name, e))?;
+    let checkpoint = r.checkpoint();
+    Ok((r, checkpoint))
 }
 
 /// The floor, the model error and the memory of one scenario.
@@ -303,8 +305,9 @@ pub fn sweep(
                             && times.len() < opts.max_repeats)
                     {
                         let (g, seconds) = match warm_state.as_mut() {
-                            Some((r, before)) => {
-                                r.warm_start_from(before, variant);
+                            Some((r, checkpoint)) => {
+                                r.restore(checkpoint)
+                                    .map_err(|e| BenchError::reconstruct(&scenario.name, e))?;
                                 let t = Instant::now();
                                 let g = r.solve(frame, &options);
                                 (g, t.elapsed().as_secs_f64())

@@ -155,6 +155,19 @@ pub struct Reconstructor {
     capture: Option<Option<ExportedProblem>>,
 }
 
+/// What a [`Reconstructor`] carries from one frame to the next: the previous result it
+/// warm-starts from, the stiff rows' multipliers of its last refinement, and each module's
+/// last sensed state (kept for a module whose reading goes missing). Taken by
+/// [`Reconstructor::checkpoint`] and put back by [`Reconstructor::restore`], so that the
+/// same frame can be solved again from the same state (with other options, or for timing)
+/// as the next frame of the stream would be.
+#[derive(Clone, Debug)]
+pub struct Checkpoint {
+    previous: Option<(Variant, Vertices, Members)>,
+    refine_shift: Option<Vec<f64>>,
+    last_sensed: Vec<Option<Sensed>>,
+}
+
 /// Edits a refinement problem before it is solved (see [`Reconstructor::refine_hook`]).
 pub(crate) type RefineHook = Box<dyn FnMut(&mut Problem, &[MemberLayout]) + Send>;
 
@@ -188,6 +201,39 @@ impl Reconstructor {
         self.refine_shift = None;
     }
 
+    /// The state the next frame starts from (see [`Checkpoint`]).
+    pub fn checkpoint(&self) -> Checkpoint {
+        Checkpoint {
+            previous: self.previous.clone(),
+            refine_shift: self.refine_shift.clone(),
+            last_sensed: self.last_sensed.clone(),
+        }
+    }
+
+    /// Puts back a state taken by [`Reconstructor::checkpoint`]: the next frame starts as it
+    /// would have after the solve the checkpoint was taken after. Refused, and nothing
+    /// changed, when the checkpoint belongs to a scene with other vertex or module counts.
+    pub fn restore(&mut self, checkpoint: &Checkpoint) -> Result<()> {
+        let (nv, ne) = (self.scene.vertices.len(), self.scene.edge_count());
+        let fits = checkpoint.last_sensed.len() == ne
+            && checkpoint
+                .previous
+                .as_ref()
+                .is_none_or(|(_, v, m)| v.len() == nv && m.len() == ne);
+        if !fits {
+            return Err(crate::Error::invalid(
+                "checkpoint",
+                format!(
+                    "it belongs to another scene (this one has {nv} vertices and {ne} modules)"
+                ),
+            ));
+        }
+        self.previous = checkpoint.previous.clone();
+        self.refine_shift = checkpoint.refine_shift.clone();
+        self.last_sensed = checkpoint.last_sensed.clone();
+        Ok(())
+    }
+
     /// Starts the next frame from a given geometry (e.g. one received from elsewhere) instead
     /// of the previous result. Its member polylines must have this scene's point counts.
     pub fn warm_start_from(&mut self, geometry: &Geometry, variant: Variant) {
@@ -204,9 +250,7 @@ impl Reconstructor {
         frame: &Frame,
         options: &Options,
     ) -> Result<ExportedProblem> {
-        let previous = self.previous.clone();
-        let refine_shift = self.refine_shift.clone();
-        let last_sensed = self.last_sensed.clone();
+        let state = self.checkpoint();
         self.capture = Some(None);
         let solved = self.solve(
             frame,
@@ -216,9 +260,7 @@ impl Reconstructor {
             },
         );
         let captured = self.capture.take().flatten();
-        self.previous = previous;
-        self.refine_shift = refine_shift;
-        self.last_sensed = last_sensed;
+        self.restore(&state)?;
         solved?;
         captured.ok_or_else(|| crate::Error::Invalid {
             what: "frame".to_string(),

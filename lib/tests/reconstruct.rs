@@ -306,3 +306,52 @@ fn the_exported_refinement_problem_is_the_one_solved() {
     // A wrong particle count is refused, not evaluated.
     assert!(problem.energy_at(&x[1..]).is_none());
 }
+
+/// The wall bulged by `amount` times 8 cm in its lower middle, as readings.
+fn bulged_wall(scene: &Scene, amount: f64) -> Frame {
+    let shape = displaced(scene, |p| {
+        let d2 = (p[0] - 0.75).powi(2) + p[1].powi(2);
+        amount * 0.08 * (-d2 / 0.3).exp()
+    })
+    .unwrap();
+    measure(scene, &shape).unwrap()
+}
+
+#[test]
+fn a_restored_checkpoint_solves_the_next_frame_as_the_stream_would() {
+    let scene = wall();
+    let (before, after) = (bulged_wall(&scene, 0.9), bulged_wall(&scene, 1.0));
+    // The next frame misses a reading: the module's last sensed state is part of the state.
+    let mut after_missing = after.clone();
+    after_missing.edges[7] = None;
+    let mut r = Reconstructor::new(scene.clone());
+    let first = r.solve(&before, &Options::default()).unwrap();
+    assert!(first.converged, "{:?}", first.warnings);
+    let checkpoint = r.checkpoint();
+    let streamed = r.solve(&after_missing, &Options::default()).unwrap();
+    assert!(streamed.converged, "{:?}", streamed.warnings);
+    // Other frames move the state on; the checkpoint puts it back.
+    r.solve(&after, &Options::default()).unwrap();
+    r.reset();
+    r.restore(&checkpoint).unwrap();
+    let again = r.solve(&after_missing, &Options::default()).unwrap();
+    assert_eq!(again.iterations, streamed.iterations);
+    assert_eq!(again.vertices, streamed.vertices);
+    assert_eq!(again.members, streamed.members);
+    // A checkpoint of another scene is refused, and the reconstructor still solves its own
+    // scene as a new one does.
+    let grid = Grid::new(3, 3, 0.3, Sides::ALL).build().unwrap();
+    let flat = lengths(&grid, |_| 0.30);
+    let mut other = Reconstructor::new(grid.clone());
+    let err = other.restore(&checkpoint).unwrap_err().to_string();
+    assert!(
+        err.contains("checkpoint") && err.contains("another scene"),
+        "{err}"
+    );
+    let after_refusal = other.solve(&flat, &Options::default()).unwrap();
+    let fresh = Reconstructor::new(grid)
+        .solve(&flat, &Options::default())
+        .unwrap();
+    assert_eq!(after_refusal.vertices, fresh.vertices);
+    assert_eq!(after_refusal.iterations, fresh.iterations);
+}
