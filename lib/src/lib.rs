@@ -16,6 +16,7 @@ pub mod geometry;
 pub mod inverse;
 pub mod measure;
 pub mod module;
+pub mod overlap;
 pub mod reconstruct;
 pub mod scene;
 pub mod sensing;

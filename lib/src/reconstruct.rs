@@ -447,6 +447,15 @@ impl Reconstructor {
             let m = self.interpolate(&v, &sensed, &layouts);
             (v, m)
         };
+        if all_finite {
+            // The model has no contact: a form that passes through itself is said to be one.
+            let found = crate::overlap::overlaps(
+                self.scene.topology(),
+                &vertices,
+                self.scene.module.vertex_radius,
+            );
+            warnings.extend(found.warnings());
+        }
         if options.softest_mode && all_finite {
             if options.variant == Variant::Full {
                 residuals.softest_mode = self.softest_mode(&mut problem, &layouts, &sensed, frame);
