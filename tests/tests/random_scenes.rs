@@ -6,6 +6,7 @@
 //! shape; the inverse solve onto the shape gives readings inside the module's range and a
 //! prediction that a cold reconstruction of those readings lands on (or says it did not).
 //! The rod ground truth on such scenes is measured by `bench/examples/random_scenes.rs`.
+//! `RANDOM_SCENES=N` tries N seeds (24 by default); `RANDOM_SCENES_LOG=1` prints each.
 
 use meshtwin::generate::{Grid, Sides};
 use meshtwin::inverse::{InverseOptions, TargetMesh, inverse};
@@ -152,7 +153,12 @@ fn rms_between(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
 
 #[test]
 fn random_scenes_keep_both_directions_honest() {
-    for seed in 0..24 {
+    // `RANDOM_SCENES=N` tries N seeds instead of 24.
+    let seeds = std::env::var("RANDOM_SCENES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(24u64);
+    for seed in 0..seeds {
         let rs = RandomScene::new(seed);
         let scene = &rs.scene;
         let what = &rs.description;

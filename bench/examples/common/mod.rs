@@ -6,6 +6,7 @@ use meshtwin_bench::Scenario;
 
 /// The scenario `examples/scenes/<name>.scenario.json`; panics naming it when it cannot be
 /// read (these are measuring scripts, not user-facing commands).
+#[allow(dead_code)]
 pub fn scenario(name: &str) -> Scenario {
     let p = PathBuf::from(env!("CARGO_MANIFEST_DIR"))
         .join("../examples/scenes")
