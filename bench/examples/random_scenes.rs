@@ -26,35 +26,34 @@ use meshtwin_bench::run::{baselines, vertex_error};
 use meshtwin_bench::scenario::Term;
 use meshtwin_bench::truth::ground_truth_cached;
 use meshtwin_truth::PhysicsOptions;
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
-/// SplitMix64: a handful of reproducible draws per seed (a dependency would add nothing).
-struct Draw(u64);
+/// Reproducible draws per seed (ChaCha8, as the ladder model's noise).
+struct Draw(ChaCha8Rng);
 
 impl Draw {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
+    fn new(seed: u64) -> Self {
+        Draw(ChaCha8Rng::seed_from_u64(seed))
     }
     /// Uniform in `[lo, hi)`.
     fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * (self.next() >> 11) as f64 / (1u64 << 53) as f64
+        self.0.random_range(lo..hi)
     }
     /// Uniform integer in `lo..=hi`.
     fn int(&mut self, lo: usize, hi: usize) -> usize {
-        lo + (self.next() % (hi - lo + 1) as u64) as usize
+        self.0.random_range(lo..=hi)
     }
+    /// +1 or -1, evenly.
     fn sign(&mut self) -> f64 {
-        if self.next() & 1 == 0 { 1.0 } else { -1.0 }
+        if self.0.random::<bool>() { 1.0 } else { -1.0 }
     }
 }
 
 /// One random scene: its grid, its frame and its shape. The grid's plane is `z = 0`, rows along
 /// `y`; shapes displace along the normal (`Scenario::target`).
 fn random_scenario(seed: u64) -> (Scenario, String) {
-    let mut d = Draw(seed.wrapping_mul(0x2545_f491_4f6c_dd1d) ^ 0x6a09_e667_f3bc_c909);
+    let mut d = Draw::new(seed);
     let (rows, cols) = (d.int(3, 7), d.int(3, 7));
     let spacing = d.uniform(0.26, 0.45);
     let frames = ["tlr", "t", "b", "tb", "lr", "tblr", "l", "tl"];

@@ -12,23 +12,27 @@ use meshtwin::generate::{Grid, Sides};
 use meshtwin::inverse::{InverseOptions, TargetMesh, inverse};
 use meshtwin::measure::{displaced, measure};
 use meshtwin::{Geometry, Options, Scene, reconstruct};
+use rand::{RngExt, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 
-/// SplitMix64: a few reproducible draws per seed (a dependency would add nothing).
-struct Draw(u64);
+/// Reproducible draws per seed (ChaCha8, as the ladder model's noise).
+struct Draw(ChaCha8Rng);
 
 impl Draw {
-    fn next(&mut self) -> u64 {
-        self.0 = self.0.wrapping_add(0x9e37_79b9_7f4a_7c15);
-        let mut z = self.0;
-        z = (z ^ (z >> 30)).wrapping_mul(0xbf58_476d_1ce4_e5b9);
-        z = (z ^ (z >> 27)).wrapping_mul(0x94d0_49bb_1331_11eb);
-        z ^ (z >> 31)
+    fn new(seed: u64) -> Self {
+        Draw(ChaCha8Rng::seed_from_u64(seed))
     }
+    /// Uniform in `[lo, hi)`.
     fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        lo + (hi - lo) * (self.next() >> 11) as f64 / (1u64 << 53) as f64
+        self.0.random_range(lo..hi)
     }
+    /// Uniform integer in `lo..=hi`.
     fn int(&mut self, lo: usize, hi: usize) -> usize {
-        lo + (self.next() % (hi - lo + 1) as u64) as usize
+        self.0.random_range(lo..=hi)
+    }
+    /// +1 or -1, evenly.
+    fn sign(&mut self) -> f64 {
+        if self.0.random::<bool>() { 1.0 } else { -1.0 }
     }
 }
 
@@ -44,7 +48,7 @@ struct RandomScene {
 
 impl RandomScene {
     fn new(seed: u64) -> Self {
-        let mut d = Draw(seed ^ 0x5851_f42d_4c95_7f2d);
+        let mut d = Draw::new(seed);
         let (rows, cols) = (d.int(3, 6), d.int(3, 6));
         let spacing = d.uniform(0.26, 0.45);
         let frames = ["tlr", "t", "b", "tb", "lr", "tblr", "l", "tl"];
@@ -59,7 +63,7 @@ impl RandomScene {
         let (w, h) = (spacing * (cols - 1) as f64, spacing * (rows - 1) as f64);
         let size = w.min(h);
         let radius = d.uniform(0.25, 0.45) * size;
-        let height = if d.next() & 1 == 0 { 1.0 } else { -1.0 } * d.uniform(0.1, 0.25) * radius;
+        let height = d.sign() * d.uniform(0.1, 0.25) * radius;
         let k = std::f64::consts::PI / d.uniform(0.7, 1.2) / size;
         let angle = d.uniform(0.0, std::f64::consts::PI);
         let amplitude = d.uniform(0.02, 0.06) / k;
@@ -151,89 +155,120 @@ fn rms_between(a: &[[f64; 3]], b: &[[f64; 3]]) -> f64 {
     (s / a.len() as f64).sqrt()
 }
 
+/// Holds one scene to both directions' promises; panics naming it otherwise.
+fn check(rs: &RandomScene) {
+    let scene = &rs.scene;
+    let what = &rs.description;
+    // Sensing to geometry, from the designed shape's exact readings.
+    let shape = displaced(scene, |p| rs.height(p[0], p[1])).unwrap();
+    let frame = measure(scene, &shape).unwrap();
+    let options = Options {
+        softest_mode: true,
+        ..Options::default()
+    };
+    let g = reconstruct(scene, &frame, &options).unwrap();
+    assert!(finite(&g), "{what}: a non-finite position");
+    assert!(
+        g.converged || g.warnings.iter().any(|w| w.contains("not converged")),
+        "{what}: not converged, not flagged"
+    );
+    if g.residuals.max_length_error > 1e-3 {
+        assert!(
+            g.warnings
+                .iter()
+                .any(|w| w.contains("lengths are not all met")),
+            "{what}: length error {} m not flagged",
+            g.residuals.max_length_error
+        );
+    }
+    let start = rms_between(&scene.vertices, &shape.vertices);
+    let off = rms_between(&g.vertices, &shape.vertices);
+    if std::env::var("RANDOM_SCENES_LOG").is_ok() {
+        eprintln!(
+            "{what}: {} iterations, converged {}, {:.1} mm from the shape ({:.1} from the start), warnings {:?}",
+            g.iterations,
+            g.converged,
+            off * 1e3,
+            start * 1e3,
+            g.warnings
+        );
+    }
+    if g.converged && g.warnings.is_empty() {
+        // Not an equilibrium of the model, but what the readings were made of: a solve
+        // that claims nothing wrong must have come most of the way from the flat start,
+        // to within what the model's own equilibrium differs by (a centimetre).
+        assert!(
+            off < 0.5 * start + 0.01,
+            "{what}: {off} m RMS from the designed shape ({start} m from the start), nothing flagged"
+        );
+    }
+    // Geometry to target lengths, onto the same shape.
+    let inv = inverse(scene, &rs.target(), &InverseOptions::default()).unwrap();
+    assert!(finite(&inv.geometry), "{what}: a non-finite prediction");
+    let p = &scene.module;
+    for (e, r) in inv.frame.edges.iter().enumerate() {
+        let len = r.as_ref().expect("every module set").sensed(p).length(p);
+        assert!(
+            len >= p.min_length - 1e-9 && len <= p.max_length + 1e-9,
+            "{what}: edge {e} set to {len} m"
+        );
+    }
+    let trip = inv
+        .report
+        .round_trip
+        .expect("the cold check runs by default");
+    assert!(
+        trip.rms.is_finite() && (trip.rms < 2e-3 || trip.from_cold || !trip.converged),
+        "{what}: cold round trip {trip:?}"
+    );
+    if trip.from_cold || !trip.converged {
+        assert!(
+            !inv.report.warnings.is_empty(),
+            "{what}: the cold reconstruction left the prediction, nothing said"
+        );
+    }
+    assert!(
+        inv.report.deviation.rms.is_finite(),
+        "{what}: deviation {:?}",
+        inv.report.deviation
+    );
+}
+
+/// The first fold found: a 3 x 3 net framed on its left side, a 62 mm bump. Its solve converged
+/// with every term met while its free columns had swung about the anchors' axles onto the
+/// frame (cylinders within a millimetre of each other), and said nothing.
+fn folded_on_its_frame() -> RandomScene {
+    let spacing = 0.379_197_655_628_376_3;
+    let sides = Sides {
+        left: true,
+        ..Sides::default()
+    };
+    RandomScene {
+        scene: Grid::new(3, 3, spacing, sides).build().unwrap(),
+        description: "3x3 framed l, bump +62 mm (the first fold found)".into(),
+        bump: (
+            [0.459_739_825_470_93, 0.445_379_167_325_869_3],
+            0.331_694_334_084_414,
+            0.062_453_376_487_161_7,
+        ),
+        wave: (
+            [-4.929_555_066_698_692, 0.020_096_181_084_551_284],
+            0.004_702_502_562_019_285,
+            5.528_619_597_546_906,
+        ),
+        fade: 0.478_765_806_209_574_15,
+    }
+}
+
 #[test]
 fn random_scenes_keep_both_directions_honest() {
+    check(&folded_on_its_frame());
     // `RANDOM_SCENES=N` tries N seeds instead of 24.
     let seeds = std::env::var("RANDOM_SCENES")
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(24u64);
     for seed in 0..seeds {
-        let rs = RandomScene::new(seed);
-        let scene = &rs.scene;
-        let what = &rs.description;
-        // Sensing to geometry, from the designed shape's exact readings.
-        let shape = displaced(scene, |p| rs.height(p[0], p[1])).unwrap();
-        let frame = measure(scene, &shape).unwrap();
-        let options = Options {
-            softest_mode: true,
-            ..Options::default()
-        };
-        let g = reconstruct(scene, &frame, &options).unwrap();
-        assert!(finite(&g), "{what}: a non-finite position");
-        assert!(
-            g.converged || g.warnings.iter().any(|w| w.contains("not converged")),
-            "{what}: not converged, not flagged"
-        );
-        if g.residuals.max_length_error > 1e-3 {
-            assert!(
-                g.warnings
-                    .iter()
-                    .any(|w| w.contains("lengths are not all met")),
-                "{what}: length error {} m not flagged",
-                g.residuals.max_length_error
-            );
-        }
-        let start = rms_between(&scene.vertices, &shape.vertices);
-        let off = rms_between(&g.vertices, &shape.vertices);
-        if std::env::var("RANDOM_SCENES_LOG").is_ok() {
-            eprintln!(
-                "{what}: {} iterations, converged {}, {:.1} mm from the shape ({:.1} from the start), warnings {:?}",
-                g.iterations,
-                g.converged,
-                off * 1e3,
-                start * 1e3,
-                g.warnings
-            );
-        }
-        if g.converged && g.warnings.is_empty() {
-            // Not an equilibrium of the model, but what the readings were made of: a solve
-            // that claims nothing wrong must have come most of the way from the flat start,
-            // to within what the model's own equilibrium differs by (a centimetre).
-            assert!(
-                off < 0.5 * start + 0.01,
-                "{what}: {off} m RMS from the designed shape ({start} m from the start), nothing flagged"
-            );
-        }
-        // Geometry to target lengths, onto the same shape.
-        let inv = inverse(scene, &rs.target(), &InverseOptions::default()).unwrap();
-        assert!(finite(&inv.geometry), "{what}: a non-finite prediction");
-        let p = &scene.module;
-        for (e, r) in inv.frame.edges.iter().enumerate() {
-            let len = r.as_ref().expect("every module set").sensed(p).length(p);
-            assert!(
-                len >= p.min_length - 1e-9 && len <= p.max_length + 1e-9,
-                "{what}: edge {e} set to {len} m"
-            );
-        }
-        let trip = inv
-            .report
-            .round_trip
-            .expect("the cold check runs by default");
-        assert!(
-            trip.rms.is_finite() && (trip.rms < 2e-3 || trip.from_cold || !trip.converged),
-            "{what}: cold round trip {trip:?}"
-        );
-        if trip.from_cold || !trip.converged {
-            assert!(
-                !inv.report.warnings.is_empty(),
-                "{what}: the cold reconstruction left the prediction, nothing said"
-            );
-        }
-        assert!(
-            inv.report.deviation.rms.is_finite(),
-            "{what}: deviation {:?}",
-            inv.report.deviation
-        );
+        check(&RandomScene::new(seed));
     }
 }
