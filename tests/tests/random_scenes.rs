@@ -15,27 +15,6 @@ use meshtwin::{Geometry, Options, Scene, reconstruct};
 use rand::{RngExt, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 
-/// Reproducible draws per seed (ChaCha8, as the ladder model's noise).
-struct Draw(ChaCha8Rng);
-
-impl Draw {
-    fn new(seed: u64) -> Self {
-        Draw(ChaCha8Rng::seed_from_u64(seed))
-    }
-    /// Uniform in `[lo, hi)`.
-    fn uniform(&mut self, lo: f64, hi: f64) -> f64 {
-        self.0.random_range(lo..hi)
-    }
-    /// Uniform integer in `lo..=hi`.
-    fn int(&mut self, lo: usize, hi: usize) -> usize {
-        self.0.random_range(lo..=hi)
-    }
-    /// +1 or -1, evenly.
-    fn sign(&mut self) -> f64 {
-        if self.0.random::<bool>() { 1.0 } else { -1.0 }
-    }
-}
-
 /// A random framed grid in the `z = 0` plane and a height field over it (zero at the frame,
 /// fading in over `fade` metres from the nearest anchor).
 struct RandomScene {
@@ -48,11 +27,11 @@ struct RandomScene {
 
 impl RandomScene {
     fn new(seed: u64) -> Self {
-        let mut d = Draw::new(seed);
-        let (rows, cols) = (d.int(3, 6), d.int(3, 6));
-        let spacing = d.uniform(0.26, 0.45);
+        let mut d = ChaCha8Rng::seed_from_u64(seed);
+        let (rows, cols) = (d.random_range(3..=6), d.random_range(3..=6));
+        let spacing = d.random_range(0.26..0.45);
         let frames = ["tlr", "t", "b", "tb", "lr", "tblr", "l", "tl"];
-        let framed = frames[d.int(0, frames.len() - 1)];
+        let framed = frames[d.random_range(0..frames.len())];
         let sides = Sides {
             top: framed.contains('t'),
             bottom: framed.contains('b'),
@@ -62,13 +41,14 @@ impl RandomScene {
         let scene = Grid::new(rows, cols, spacing, sides).build().unwrap();
         let (w, h) = (spacing * (cols - 1) as f64, spacing * (rows - 1) as f64);
         let size = w.min(h);
-        let radius = d.uniform(0.25, 0.45) * size;
-        let height = d.sign() * d.uniform(0.1, 0.25) * radius;
-        let k = std::f64::consts::PI / d.uniform(0.7, 1.2) / size;
-        let angle = d.uniform(0.0, std::f64::consts::PI);
-        let amplitude = d.uniform(0.02, 0.06) / k;
-        let centre = [d.uniform(0.3, 0.7) * w, d.uniform(0.3, 0.7) * h];
-        let fade = d.uniform(0.3, 0.8);
+        let radius = d.random_range(0.25..0.45) * size;
+        let height =
+            if d.random::<bool>() { 1.0 } else { -1.0 } * d.random_range(0.1..0.25) * radius;
+        let k = std::f64::consts::PI / d.random_range(0.7..1.2) / size;
+        let angle = d.random_range(0.0..std::f64::consts::PI);
+        let amplitude = d.random_range(0.02..0.06) / k;
+        let centre = [d.random_range(0.3..0.7) * w, d.random_range(0.3..0.7) * h];
+        let fade = d.random_range(0.3..0.8);
         RandomScene {
             description: format!(
                 "seed {seed}: {rows}x{cols} at {:.0} mm framed {framed}, bump {:+.0} mm, wave {:.0} mm",
@@ -81,7 +61,7 @@ impl RandomScene {
             wave: (
                 [k * angle.cos(), k * angle.sin()],
                 amplitude,
-                d.uniform(0.0, std::f64::consts::TAU),
+                d.random_range(0.0..std::f64::consts::TAU),
             ),
             fade,
         }
