@@ -207,6 +207,22 @@ fn check(rs: &RandomScene) {
             "{what}: the cold reconstruction left the prediction, nothing said"
         );
     }
+    // A prediction that passes through itself is said to be one, in the report.
+    let folds =
+        meshtwin::overlap::overlaps(scene.topology(), &inv.geometry.vertices, p.vertex_radius);
+    if std::env::var("RANDOM_SCENES_LOG").is_ok() {
+        eprintln!("{what}: inverse report warnings {:?}", inv.report.warnings);
+    }
+    if !folds.is_empty() {
+        assert!(
+            inv.report
+                .warnings
+                .iter()
+                .any(|w| w.starts_with("the prediction: the form")),
+            "{what}: the prediction passes through itself, the report does not say so: {:?}",
+            inv.report.warnings
+        );
+    }
     assert!(
         inv.report.deviation.rms.is_finite(),
         "{what}: deviation {:?}",
