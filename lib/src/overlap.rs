@@ -11,6 +11,8 @@
 
 use std::collections::HashMap;
 
+use nalgebra::Vector3;
+
 use crate::topology::Topology;
 
 /// A corner of a face whose two members make less than this angle: they lie along each other
@@ -52,7 +54,7 @@ impl Overlaps {
             .min_by(|x, y| x.2.total_cmp(&y.2))
         {
             out.push(format!(
-                "the form passes through itself: {} vertex pair(s) closer than two cylinder radii (vertices {a} and {b}: {:.1} mm apart); the readings leave it free to fold, no built mesh can take it",
+                "the form passes through itself: {} vertex pair(s) closer than two cylinder radii (vertices {a} and {b}: {:.1} mm apart); no built mesh can take it (the model has no contact, and the readings do not rule it out)",
                 self.close_vertices.len(),
                 d * 1e3
             ));
@@ -75,30 +77,15 @@ impl Overlaps {
     }
 }
 
-fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [a[0] - b[0], a[1] - b[1], a[2] - b[2]]
-}
+type V3 = Vector3<f64>;
 
-fn dot(a: [f64; 3], b: [f64; 3]) -> f64 {
-    a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
-}
-
-fn cross(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
-    [
-        a[1] * b[2] - a[2] * b[1],
-        a[2] * b[0] - a[0] * b[2],
-        a[0] * b[1] - a[1] * b[0],
-    ]
-}
-
-fn norm(a: [f64; 3]) -> f64 {
-    dot(a, a).sqrt()
+fn v3(a: [f64; 3]) -> V3 {
+    V3::new(a[0], a[1], a[2])
 }
 
 /// The angle between two vectors, radians (`None` when either is zero).
-fn angle(a: [f64; 3], b: [f64; 3]) -> Option<f64> {
-    let (na, nb) = (norm(a), norm(b));
-    (na > 0.0 && nb > 0.0).then(|| norm(cross(a, b)).atan2(dot(a, b)))
+fn angle(a: V3, b: V3) -> Option<f64> {
+    (a.norm() > 0.0 && b.norm() > 0.0).then(|| a.cross(&b).norm().atan2(a.dot(&b)))
 }
 
 /// The self-intersections of the form with vertex centres `vertices` over `topology`, for
@@ -127,7 +114,7 @@ pub fn overlaps(topology: &Topology, vertices: &[[f64; 3]], radius: f64) -> Over
                         };
                         for &u in list {
                             if u > v {
-                                let d = norm(sub(vertices[u], *p));
+                                let d = (v3(vertices[u]) - v3(*p)).norm();
                                 if d < reach {
                                     found.close_vertices.push((v, u, d));
                                 }
@@ -145,17 +132,17 @@ pub fn overlaps(topology: &Topology, vertices: &[[f64; 3]], radius: f64) -> Over
         if !finite(q) {
             continue;
         }
-        let p = q.map(|v| vertices[v]);
+        let p = q.map(|v| v3(vertices[v]));
         for k in 0..4 {
             let (prev, here, next) = (p[(k + 3) % 4], p[k], p[(k + 1) % 4]);
-            if let Some(a) = angle(sub(prev, here), sub(next, here))
+            if let Some(a) = angle(prev - here, next - here)
                 && a < MIN_CORNER_ANGLE
             {
                 found.flat_corners.push((f, q[k], a));
             }
         }
-        let n = cross(sub(p[2], p[0]), sub(p[3], p[1]));
-        if norm(n) > 0.0 {
+        let n = (p[2] - p[0]).cross(&(p[3] - p[1]));
+        if n.norm() > 0.0 {
             normal[f] = Some(n);
         }
     }
@@ -216,7 +203,7 @@ mod tests {
         let mut v = s.vertices.clone();
         let face = s.topology().faces()[0];
         let (p0, p1) = (v[face[0]], v[face[1]]);
-        let back = sub(p0, p1);
+        let back = [p0[0] - p1[0], p0[1] - p1[1], p0[2] - p1[2]];
         let corner = face[2];
         v[corner] = [
             p1[0] + back[0] * 0.99 + 0.01,
