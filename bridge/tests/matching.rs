@@ -63,6 +63,7 @@ v 0 0 0\nv 1 0 0\nv 2 0 0\nv 3 0 0\nv 0 1 0\nv 1 1 0\nv 2 1 0\nv 3 1 0\nv 0 2 0\
 f 1 2 6 5\nf 2 3 7 6\nf 3 4 8 7\nf 5 6 10 9\n";
     obj_scene(
         obj.as_bytes(),
+        1.0,
         vec![0, 1],
         Sensors::OuterInner,
         ModuleParams::default(),
@@ -77,6 +78,7 @@ v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 0 0 1\nv 1 0 1\nv 1 1 1\nv 0 1 1\n\
 f 1 4 3 2\nf 5 6 7 8\nf 1 2 6 5\nf 2 3 7 6\nf 3 4 8 7\nf 4 1 5 8\n";
     obj_scene(
         obj.as_bytes(),
+        1.0,
         vec![0],
         Sensors::OuterInner,
         ModuleParams::default(),

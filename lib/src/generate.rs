@@ -285,14 +285,24 @@ pub fn read_obj_quads(mut reader: impl Read) -> Result<QuadMesh> {
     Ok((vertices, faces))
 }
 
-/// A scene from an OBJ quad mesh, with edges derived from the faces and the given anchors.
+/// A scene from an OBJ quad mesh, with edges derived from the faces and the given anchors;
+/// `scale` is metres per OBJ unit (1 for a file in metres, 0.001 for millimetres), refused
+/// unless a positive number.
 pub fn obj_scene(
     reader: impl Read,
+    scale: f64,
     anchors: Vec<usize>,
     sensors: Sensors,
     module: ModuleParams,
 ) -> Result<Scene> {
-    let (vertices, faces) = read_obj_quads(reader)?;
+    if !(scale.is_finite() && scale > 0.0) {
+        return Err(Error::invalid(
+            "OBJ scale",
+            format!("{scale}: metres per OBJ unit must be a positive number"),
+        ));
+    }
+    let (mut vertices, faces) = read_obj_quads(reader)?;
+    vertices.iter_mut().flatten().for_each(|c| *c *= scale);
     Scene::new(vertices, None, &faces, anchors, sensors, module)
 }
 

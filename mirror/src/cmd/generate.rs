@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Subcommand};
-use meshtwin::generate::{Grid, Sides, cylinder, read_obj_quads, wall};
+use meshtwin::generate::{Grid, Sides, cylinder, obj_scene, wall};
 use meshtwin::{ModuleParams, Scene, Sensors};
 
 use super::atomic::write_atomic;
@@ -96,10 +96,10 @@ fn sensors(outer_only: bool) -> Sensors {
     }
 }
 
-/// Warns (`from_file`: with the `--scale` hint) when modules of the scene's starting geometry are shorter or longer than a T-Module
+/// Warns when modules of the scene's starting geometry are shorter or longer than a T-Module
 /// reaches (anchors hold their positions; a whole scene out of range is usually a file in
-/// millimetres).
-pub fn warn_outside_module_range(scene: &Scene, from_file: bool) {
+/// millimetres), with the `--scale` hint when the scene came `from_file`.
+fn warn_outside_module_range(scene: &Scene, from_file: bool) {
     let out = scene.edges_outside_module_range();
     let Some(&(short_e, short)) = out.iter().min_by(|a, b| a.1.total_cmp(&b.1)) else {
         return;
@@ -152,23 +152,16 @@ pub fn run(args: &GenerateArgs) -> Result<()> {
             outer_only,
             scale,
         } => {
-            if !(scale.is_finite() && *scale > 0.0) {
-                anyhow::bail!("--scale {scale}: metres per OBJ unit must be a positive number");
-            }
             let f = std::fs::File::open(file)
                 .with_context(|| format!("cannot open {}", file.display()))?;
-            let (mut vertices, faces) =
-                read_obj_quads(f).with_context(|| format!("OBJ file {}", file.display()))?;
-            vertices.iter_mut().flatten().for_each(|c| *c *= scale);
-            Scene::new(
-                vertices,
-                None,
-                &faces,
+            obj_scene(
+                f,
+                *scale,
                 anchors.clone(),
                 sensors(*outer_only),
                 ModuleParams::default(),
             )
-            .with_context(|| format!("OBJ file {}", file.display()))?
+            .with_context(|| format!("OBJ file {} (--scale {scale})", file.display()))?
         }
     };
     warn_outside_module_range(&scene, matches!(args.kind, GenerateKind::Obj { .. }));
