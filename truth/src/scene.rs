@@ -581,11 +581,6 @@ impl TruthSim {
         // Phase 1: set the lengths with soft axial and shear stiffness; phase 2: stiffen the
         // bands to their physical EA and GA by factors of ten, each solved to equilibrium.
         let soft = self.opts.soft_start.clamp(1e-9, 1.0);
-        let mut scales = vec![soft];
-        while *scales.last().expect("non-empty") < 1.0 {
-            let next = (scales.last().expect("non-empty") * 10.0).min(1.0);
-            scales.push(next);
-        }
         self.model.stiffness_scale = soft;
         let mut t = 0.0_f64;
         let mut dt = (self.opts.load_step / max_change.max(1e-300)).min(1.0);
@@ -614,12 +609,15 @@ impl TruthSim {
                 dt /= 2.0;
             }
         }
-        for &k in &scales[1..] {
-            self.model.predict_stiffness_scale(k)?;
-            let rep = self.model.solve(&self.opts.solver)?;
-            iterations += rep.iterations;
-            load_steps += 1;
-            last = Some(rep);
+        let solver = self.opts.solver;
+        let stages = stiffen(&mut self.model, soft, |model, scale| {
+            model.predict_stiffness_scale(scale)?;
+            model.solve(&solver)
+        })?;
+        iterations += stages.iterations;
+        load_steps += stages.stages;
+        if stages.last.is_some() {
+            last = stages.last;
         }
         if bias || last.is_none() {
             set_bias(&mut self.model, false, &self.normals, 0.0);
@@ -699,6 +697,65 @@ const CONTINUE_WITHIN: f64 = 100.0;
 /// (the cylinder's twist: 200 iterations to 2e-5 N against 1e-5, the residual shrinking 3 %
 /// an iteration). A solve far from its tolerances (the saddle's 95 % state at 0.01 N, its
 /// residual rising as the energy falls by 1e-11 J an iteration) is returned as it is.
+/// What the stiffness stages did: iterations over every attempt (split ones included), stages
+/// kept, and the last kept stage's report (`None` when the start was already stiff).
+struct Stiffened {
+    iterations: usize,
+    stages: usize,
+    last: Option<SolveReport>,
+}
+
+/// Raise the axial and shear stiffness multiplier from `soft` to 1 by stages of at most a factor
+/// of ten, each solved to equilibrium by `stage(model, scale)`. A stage that does not converge
+/// is taken back (`model` restored to its state before it) and split at its geometric middle,
+/// down to `MIN_STIFFNESS_FACTOR`, as a failed load step is halved; a stage at that factor is
+/// kept converged or not. After a stage converges the factor is squared, back toward ten.
+///
+/// A factor of ten at once can leave Newton crawling: the random framed grids of `docs/bench.md`
+/// ("Random scenes") released 8 J of the soft state's stretch in their last stage, the residual
+/// force still 0.5 N after 200 iterations; split, both halves converge.
+fn stiffen<M: Clone>(
+    model: &mut M,
+    soft: f64,
+    mut stage: impl FnMut(&mut M, f64) -> Result<SolveReport, TruthError>,
+) -> Result<Stiffened, TruthError> {
+    let mut out = Stiffened {
+        iterations: 0,
+        stages: 0,
+        last: None,
+    };
+    let mut k = soft;
+    let mut factor = 10.0_f64;
+    while k < 1.0 {
+        let next = (k * factor).min(1.0);
+        let saved = model.clone();
+        let rep = stage(model, next)?;
+        out.iterations += rep.iterations;
+        // What was tried: the last stage may have been cut short at 1.
+        let tried = next / k;
+        if rep.converged || tried <= MIN_STIFFNESS_FACTOR {
+            if rep.converged {
+                factor = (tried * tried).min(10.0);
+            } else {
+                tracing::warn!(scale = next, "stiffness stage did not converge");
+                factor = tried;
+            }
+            k = next;
+            out.stages += 1;
+            out.last = Some(rep);
+        } else {
+            *model = saved;
+            factor = tried.sqrt();
+            tracing::debug!(from = k, to = next, factor, "stiffness stage split");
+        }
+    }
+    Ok(out)
+}
+
+/// The smallest stiffness factor a failed stiffness stage is split down to (`10^(1/8)`: three
+/// splits of a factor of ten).
+const MIN_STIFFNESS_FACTOR: f64 = 1.34;
+
 fn continue_final(
     mut rep: SolveReport,
     tol: &SolverOptions,
@@ -745,6 +802,82 @@ mod tests {
             residual_torque: 0.0,
             energy_history: vec![energy],
         }
+    }
+
+    /// Every attempted stage of a mock model whose state is its stiffness scale: the scale it
+    /// started from, the scale it was asked for, and whether it converged (`limit`: the largest
+    /// factor a stage converges over).
+    fn attempts(soft: f64, limit: f64) -> (f64, Stiffened, Vec<(f64, f64, bool)>) {
+        let mut log = Vec::new();
+        let mut scale = soft;
+        let out = stiffen(&mut scale, soft, |at, to| {
+            let converged = to / *at <= limit * (1.0 + 1e-12);
+            log.push((*at, to, converged));
+            *at = to;
+            Ok(report(
+                converged,
+                if converged { 10 } else { 200 },
+                0.0,
+                0.0,
+            ))
+        })
+        .expect("mock stages do not fail");
+        (scale, out, log)
+    }
+
+    /// Stages that converge over a factor of ten are taken whole: soft to 1 in four.
+    #[test]
+    fn stiffness_rises_by_factors_of_ten_when_each_stage_converges() {
+        let (scale, out, log) = attempts(1e-4, 10.0);
+        assert_eq!(scale, 1.0);
+        assert_eq!(log.len(), 4);
+        assert!(
+            log.iter()
+                .all(|&(from, to, ok)| ok && (to / from - 10.0).abs() < 1e-9)
+        );
+        assert_eq!((out.stages, out.iterations), (4, 40));
+    }
+
+    /// A stage that does not converge is taken back and split: the model is restored before
+    /// the next attempt, every kept stage converged over at most the limit, and the factor grows
+    /// back after each success; the failed attempts' iterations are counted.
+    #[test]
+    fn a_stage_that_does_not_converge_is_taken_back_and_split() {
+        let (scale, out, log) = attempts(1e-4, 3.2);
+        assert_eq!(scale, 1.0);
+        let mut kept = 1e-4;
+        let mut failed = 0;
+        for &(from, to, ok) in &log {
+            assert!(
+                (from - kept).abs() < 1e-15,
+                "attempt from {from}, state {kept}"
+            );
+            if ok {
+                kept = to;
+            } else {
+                failed += 1;
+            }
+        }
+        assert!(failed > 0);
+        assert_eq!(out.stages, log.len() - failed);
+        assert_eq!(out.iterations, 10 * out.stages + 200 * failed);
+        assert!(out.last.expect("stages ran").converged);
+        // Split once from ten, every kept stage is a factor of sqrt(10) (the last may be cut).
+        assert!(log.iter().filter(|a| a.2).all(|a| a.1 / a.0 <= 3.2));
+    }
+
+    /// A stage that converges over no factor is split three times, then kept unconverged at
+    /// the smallest factor, and the stages go on to 1: bounded, and the last report says so.
+    #[test]
+    fn a_stage_that_never_converges_is_split_down_to_the_smallest_factor() {
+        let (scale, out, log) = attempts(1e-4, 1.0);
+        assert_eq!(scale, 1.0);
+        assert!(!out.last.expect("stages ran").converged);
+        // Three splits of the first stage, then every stage at the smallest factor.
+        assert_eq!(log.iter().take(4).filter(|a| !a.2).count(), 4);
+        let kept_factor = log[3].1 / log[3].0;
+        assert!((kept_factor - 10f64.powf(0.125)).abs() < 1e-9);
+        assert!(out.stages <= 32 && log.len() <= out.stages + 3);
     }
 
     /// A solve that ran out of iterations near its tolerances is continued until it
