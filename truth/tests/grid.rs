@@ -1,4 +1,5 @@
-//! Bent states of a small anchored net from a flat start: a bulge (both ways) and a saddle.
+//! Bent states of small anchored nets from a flat start: a bulge (both ways), a saddle, and a
+//! random framed grid whose stiffening must be split to converge.
 
 use meshtwin_truth::{
     BandExtensions, GridAnchors, PhysicsOptions, TruthModule, TruthScene, grid_scene, simulate,
@@ -43,10 +44,6 @@ fn s_shape(e0: f64, k: f64, anchor_is_a: bool) -> BandExtensions {
 }
 
 #[test]
-#[cfg_attr(
-    debug_assertions,
-    ignore = "a few seconds optimised, minutes without: cargo test --release, or set opt-level for meshtwin-truth in the dev profile"
-)]
 fn band_differential_decides_the_side_of_a_bulge() {
     let (scene, e0) = net();
     assert_eq!(scene.edges.len(), 4);
@@ -73,10 +70,6 @@ fn band_differential_decides_the_side_of_a_bulge() {
 }
 
 #[test]
-#[cfg_attr(
-    debug_assertions,
-    ignore = "a few seconds optimised, minutes without: cargo test --release, or set opt-level for meshtwin-truth in the dev profile"
-)]
 fn a_bias_force_picks_the_branch_of_a_symmetric_buckle() {
     let (scene, e0) = net();
     // Equal bands, 40 mm too long for the anchored frame: the members buckle out of the plane,
@@ -101,10 +94,6 @@ fn a_bias_force_picks_the_branch_of_a_symmetric_buckle() {
 }
 
 #[test]
-#[cfg_attr(
-    debug_assertions,
-    ignore = "a few seconds optimised, minutes without: cargo test --release, or set opt-level for meshtwin-truth in the dev profile"
-)]
 fn crossed_curvatures_make_a_saddle() {
     // 3 x 3 anchored left and right; the middle column is free.
     let m = TruthModule::default();
@@ -152,6 +141,40 @@ fn crossed_curvatures_make_a_saddle() {
             assert!(sag < -1e-3, "member {a}-{b} sag {sag}");
         }
     }
+}
+
+/// A random framed grid (`bench/examples/random_scenes.rs`, seed 3; `tests/data/`) whose last
+/// stiffness stage, taken as one factor of ten, left Newton crawling at 0.5 N after its 200
+/// iterations (revision 2 reported it unconverged): split, it converges to the tolerances.
+#[test]
+fn a_stiffness_stage_that_crawls_is_split_until_it_converges() {
+    #[derive(serde::Deserialize)]
+    struct Fixture {
+        scene: TruthScene,
+        settings: Vec<BandExtensions>,
+    }
+    let text = include_str!("data/random-grid-3.json");
+    let f: Fixture = serde_json::from_str(text).expect("the fixture parses");
+    let opts = PhysicsOptions::default();
+    let sol = simulate(&f.scene, &f.settings, &opts).expect("simulates");
+    assert!(
+        sol.converged,
+        "residual {} N, {} N m after {} iterations",
+        sol.residual_force, sol.residual_torque, sol.iterations
+    );
+    assert!(sol.residual_force <= opts.solver.force_tolerance);
+    assert!(sol.residual_torque <= opts.solver.torque_tolerance);
+    // More stages than the four factors of ten from the soft start, and a bounded count.
+    assert!(
+        sol.load_steps > 5 && sol.load_steps < 40,
+        "{} stages",
+        sol.load_steps
+    );
+    assert!(
+        sol.vertices
+            .iter()
+            .all(|v| v.centre.iter().all(|c| c.is_finite()))
+    );
 }
 
 #[test]

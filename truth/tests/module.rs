@@ -121,10 +121,6 @@ fn energy_descends_and_two_paths_reach_the_same_state() {
 }
 
 #[test]
-#[cfg_attr(
-    debug_assertions,
-    ignore = "seconds optimised, much longer without: cargo test --release, or set opt-level for meshtwin-truth in the dev profile"
-)]
 fn the_axle_lets_a_member_swing_and_rigid_clamps_do_not() {
     let m = TruthModule::default();
     let len = 2.0 * m.vertex_radius + m.guide_length + 2.0 * (m.s_min() + 0.04);
