@@ -57,6 +57,7 @@ fn scenario(arg: &str) -> Scenario {
             quick: false,
             dr: false,
             peer: false,
+            load: None,
         };
     }
     common::scenario(arg)

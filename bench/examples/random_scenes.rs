@@ -142,6 +142,7 @@ fn random_scenario(seed: u64) -> (Scenario, String) {
             quick: false,
             dr: false,
             peer: false,
+            load: None,
         },
         description,
     )

@@ -205,6 +205,43 @@ struct ScenarioDoc {
     dr: Option<bool>,
     #[serde(default)]
     peer: Option<bool>,
+    #[serde(default)]
+    load: Option<Load>,
+}
+
+/// What weighs on the mesh in the ground truth, beyond the settings of its bands: the
+/// reconstruction model knows nothing of it (the paper names gravity among what may make the
+/// built form deviate from the reconstructed one), so a scenario with a load measures what
+/// leaving it out costs.
+#[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Load {
+    /// Gravitational acceleration in the scene's frame, m/s^2 (the wall stands in the x-y
+    /// plane: `[0, -9.81, 0]`); the bands weigh what their FR4 weighs.
+    pub gravity: [f64; 3],
+    /// Mass of a vertex cylinder, kg (the paper does not give one; 0: bands only).
+    #[serde(default)]
+    pub cylinder_mass: f64,
+    /// Mass of a guide with its electronics, kg (the paper does not give one; 0: bands only).
+    #[serde(default)]
+    pub guide_mass: f64,
+}
+
+impl Load {
+    fn check(&self) -> std::result::Result<(), String> {
+        if !self.gravity.iter().all(|g| g.is_finite()) {
+            return Err("load: gravity must be finite".into());
+        }
+        for (name, m) in [
+            ("cylinder_mass", self.cylinder_mass),
+            ("guide_mass", self.guide_mass),
+        ] {
+            if !(m.is_finite() && m >= 0.0) {
+                return Err(format!("load: {name} must be finite and >= 0"));
+            }
+        }
+        Ok(())
+    }
 }
 
 /// A scenario: a scene and the shape a person sculpts.
@@ -228,6 +265,8 @@ pub struct Scenario {
     pub dr: bool,
     /// Whether the scipy peer runs.
     pub peer: bool,
+    /// Gravity and masses in the ground truth (`None`: weightless, the simulator's default).
+    pub load: Option<Load>,
 }
 
 impl Scenario {
@@ -256,6 +295,10 @@ impl Scenario {
             t.check(i)
                 .map_err(|e| BenchError::Scenario(format!("{}: {e}", path.display())))?;
         }
+        if let Some(load) = &doc.load {
+            load.check()
+                .map_err(|e| BenchError::Scenario(format!("{}: {e}", path.display())))?;
+        }
         let scene_path = path.parent().unwrap_or(Path::new(".")).join(&doc.scene);
         let file = std::fs::File::open(&scene_path)
             .map_err(|e| BenchError::Io(format!("{}: {e}", scene_path.display())))?;
@@ -271,7 +314,20 @@ impl Scenario {
             quick: doc.quick,
             dr: doc.dr.unwrap_or(!large),
             peer: doc.peer.unwrap_or(!large),
+            load: doc.load,
         })
+    }
+
+    /// The ground truth's physics for this scenario: `base` with the scenario's load (gravity
+    /// and masses) when it has one.
+    pub fn physics(&self, base: &meshtwin_truth::PhysicsOptions) -> meshtwin_truth::PhysicsOptions {
+        let mut p = *base;
+        if let Some(load) = &self.load {
+            p.gravity = Some(load.gravity);
+            p.cylinder_mass = load.cylinder_mass;
+            p.guide_mass = load.guide_mass;
+        }
+        p
     }
 
     /// All `*.scenario.json` files of a directory, sorted by file name.

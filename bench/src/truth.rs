@@ -134,8 +134,10 @@ fn settings_pair(scenario: &Scenario, ts: &TruthScene) -> Result<[Vec<BandExtens
 }
 
 /// Simulates a scenario: the band settings for its shape at [`WARM_PROGRESS`] then at 1, each
-/// solved to equilibrium from the last (as a person sculpts), and read.
+/// solved to equilibrium from the last (as a person sculpts), and read; `physics` with the
+/// scenario's load applied ([`Scenario::physics`]).
 pub fn ground_truth(scenario: &Scenario, physics: &PhysicsOptions) -> Result<GroundTruth> {
+    let physics = &scenario.physics(physics);
     let ts = truth_scene(&scenario.scene);
     let settings = settings_pair(scenario, &ts)?;
     simulate_settings(scenario, &ts, settings, physics)
@@ -225,6 +227,7 @@ pub fn ground_truth_cached(
     physics: &PhysicsOptions,
     dir: Option<&Path>,
 ) -> Result<(GroundTruth, TruthSource)> {
+    let physics = &scenario.physics(physics);
     let Some(dir) = dir else {
         return Ok((ground_truth(scenario, physics)?, TruthSource::Simulated));
     };

@@ -139,6 +139,27 @@ fn malformed_scenarios_are_refused_naming_the_file_and_fault() {
             "anchor_falloff",
         ),
         (SMALL.replace("bump", "blob"), "blob"),
+        (
+            SMALL.replace(
+                "\"quick\":true",
+                "\"quick\":true,\"load\":{\"gravity\":[0,-9.81,0],\"cylinder_mass\":-1}",
+            ),
+            "cylinder_mass",
+        ),
+        (
+            SMALL.replace(
+                "\"quick\":true",
+                "\"quick\":true,\"load\":{\"gravity\":[0,-9.81,0],\"mass\":1}",
+            ),
+            "mass",
+        ),
+        (
+            SMALL.replace(
+                "\"quick\":true",
+                "\"quick\":true,\"load\":{\"gravity\":[0,-9.81]}",
+            ),
+            "expected an array of length 3",
+        ),
         ("{\"format\":\"meshtwin/scenario@1\"".to_string(), "EOF"),
     ];
     for (i, (text, needle)) in cases.iter().enumerate() {
@@ -152,6 +173,50 @@ fn malformed_scenarios_are_refused_naming_the_file_and_fault() {
     }
     let empty = tempfile::tempdir().unwrap();
     assert!(Scenario::read_dir(empty.path()).is_err());
+}
+
+/// A scenario's load reaches the ground truth (and its cache key): gravity in the wall's plane
+/// moves the rods' equilibrium, the readings (the band settings) stay the same.
+#[test]
+fn a_scenario_load_weighs_on_the_ground_truth_only() {
+    use meshtwin_bench::truth::{ground_truth, ground_truth_cached};
+    use meshtwin_truth::PhysicsOptions;
+    let dir = tempfile::tempdir().unwrap();
+    write_scene(dir.path());
+    let plain = Scenario::read(&write(dir.path(), "small.scenario.json", SMALL)).unwrap();
+    let loaded_text = SMALL.replace(
+        "\"quick\":true",
+        "\"quick\":true,\"load\":{\"gravity\":[0,-9.81,0],\"guide_mass\":0.05}",
+    );
+    let loaded = Scenario::read(&write(dir.path(), "loaded.scenario.json", &loaded_text)).unwrap();
+    let base = PhysicsOptions::default();
+    assert_eq!(plain.physics(&base), base);
+    let p = loaded.physics(&base);
+    assert_eq!(p.gravity, Some([0.0, -9.81, 0.0]));
+    assert_eq!((p.cylinder_mass, p.guide_mass), (0.0, 0.05));
+    let a = ground_truth(&plain, &base).unwrap();
+    let b = ground_truth(&loaded, &base).unwrap();
+    assert!(a.state.converged && b.state.converged);
+    assert_eq!(a.state.quantised, b.state.quantised);
+    let moved = a
+        .state
+        .vertices
+        .iter()
+        .zip(&b.state.vertices)
+        .map(|(p, q)| (0..3).map(|i| (p[i] - q[i]).powi(2)).sum::<f64>().sqrt())
+        .fold(0.0, f64::max);
+    assert!(moved > 1e-5, "gravity moved the truth by {moved} m");
+    // The cache keeps the two apart: the loaded one is not served the weightless truth.
+    let cache = tempfile::tempdir().unwrap();
+    let mut renamed = loaded.clone();
+    renamed.name = plain.name.clone();
+    ground_truth_cached(&plain, &base, Some(cache.path())).unwrap();
+    let (c, source) = ground_truth_cached(&renamed, &base, Some(cache.path())).unwrap();
+    assert!(matches!(
+        source,
+        meshtwin_bench::truth::TruthSource::Simulated
+    ));
+    assert_eq!(c.state.vertices, b.state.vertices);
 }
 
 /// The peer's Python: `MESHTWIN_PEER_PYTHON`, else the virtual environment `install.sh` makes.
