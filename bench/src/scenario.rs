@@ -318,6 +318,17 @@ impl Scenario {
         })
     }
 
+    /// The scenario's load as the reconstruction model's gravity ([`meshtwin::Gravity`]: the
+    /// FR4 bands' weight and the load's masses), for a reconstruction told how the mesh
+    /// stands; `None` without a load.
+    pub fn model_gravity(&self) -> Option<meshtwin::Gravity> {
+        self.load.map(|l| meshtwin::Gravity {
+            cylinder_mass: l.cylinder_mass,
+            guide_mass: l.guide_mass,
+            ..meshtwin::Gravity::bands_only(l.gravity)
+        })
+    }
+
     /// The ground truth's physics for this scenario: `base` with the scenario's load (gravity
     /// and masses) when it has one.
     pub fn physics(&self, base: &meshtwin_truth::PhysicsOptions) -> meshtwin_truth::PhysicsOptions {

@@ -28,7 +28,7 @@ pub use error::{Error, Result};
 pub use frame::Frame;
 pub use geometry::Geometry;
 pub use module::ModuleParams;
-pub use reconstruct::{Checkpoint, Frames, Options, Reconstructor, Variant, reconstruct};
+pub use reconstruct::{Checkpoint, Frames, Gravity, Options, Reconstructor, Variant, reconstruct};
 pub use scene::{Prior, Scene, Sensors};
 pub use sensing::{Reading, Sensed};
 pub use solve::Solver;

@@ -29,6 +29,7 @@ use crate::sensing::{LADDER_RESOLUTION, Reading, Sensed};
 use crate::solve::{
     ExportedProblem, Goal, Limits, NormalEquations, Outcome, Problem, Solver, softest_vertex_motion,
 };
+use crate::topology::Topology;
 
 type V3 = Vector3<f64>;
 type Vertices = Vec<[f64; 3]>;
@@ -104,6 +105,65 @@ pub struct Options {
     /// beyond [`SoftMode::WARN_MM`]). Off by default: it costs a factorisation and some tens
     /// of solves.
     pub softest_mode: bool,
+    /// Gravity on the refinement's particles (`None`, the default: weightless, as the
+    /// paper's model). Meant for a mesh whose weight its readings do not show (a sheet held
+    /// level from one side sags while every band keeps the extension it was set to), but the
+    /// model's stiffness against a load is not yet the rods': on such a sheet the
+    /// reconstruction hangs far below the ground truth's (`docs/bench.md`, "Gravity"), and on
+    /// a framed wall it changes nothing measurable. The refinement problem cannot be exported
+    /// with it ([`Reconstructor::refinement_problem`]).
+    pub gravity: Option<Gravity>,
+}
+
+/// Gravity in the refinement: the members' weight as constant forces on their particles (a
+/// linear potential in the energy), held by the same stiffness the model already has (the
+/// members' bending and turning, the lengths, the cylinders' coplanarity).
+///
+/// Each free span carries its two bands (`band_mass_per_metre` times its length, half on
+/// each of its end particles), each guide `guide_mass` (half on each of its ends), each free
+/// vertex `cylinder_mass`: the masses the ground-truth simulator gives the same parts.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Gravity {
+    /// Gravitational acceleration in the scene's frame, m/s^2.
+    pub acceleration: [f64; 3],
+    /// Mass of one band per metre, kg/m (FR4, 60 x 0.8 mm, 1 850 kg/m^3: 0.0888).
+    pub band_mass_per_metre: f64,
+    /// Mass of a vertex cylinder, kg (the paper gives none).
+    pub cylinder_mass: f64,
+    /// Mass of a guide with its electronics, kg (the paper gives none).
+    pub guide_mass: f64,
+}
+
+impl Gravity {
+    /// FR4 bands of 60 x 0.8 mm at 1 850 kg/m^3, per metre of one band.
+    pub const FR4_BAND_MASS_PER_METRE: f64 = 0.06 * 0.0008 * 1850.0;
+
+    /// The bands' own weight under `acceleration` (no cylinder or guide mass).
+    pub fn bands_only(acceleration: [f64; 3]) -> Self {
+        Gravity {
+            acceleration,
+            band_mass_per_metre: Self::FR4_BAND_MASS_PER_METRE,
+            cylinder_mass: 0.0,
+            guide_mass: 0.0,
+        }
+    }
+
+    fn check(&self) -> Result<()> {
+        let bad = |m: &str| Err(crate::Error::invalid("options gravity", m));
+        if !self.acceleration.iter().all(|a| a.is_finite()) {
+            return bad("the acceleration must be finite");
+        }
+        for (name, m) in [
+            ("band_mass_per_metre", self.band_mass_per_metre),
+            ("cylinder_mass", self.cylinder_mass),
+            ("guide_mass", self.guide_mass),
+        ] {
+            if !(m.is_finite() && m >= 0.0) {
+                return bad(&format!("{name} must be finite and >= 0, not {m}"));
+            }
+        }
+        Ok(())
+    }
 }
 
 impl Default for Options {
@@ -115,6 +175,7 @@ impl Default for Options {
             variant: Variant::Full,
             frames: Frames::Linked,
             softest_mode: false,
+            gravity: None,
         }
     }
 }
@@ -250,6 +311,13 @@ impl Reconstructor {
         frame: &Frame,
         options: &Options,
     ) -> Result<ExportedProblem> {
+        if options.gravity.is_some() {
+            return Err(crate::Error::invalid(
+                "options gravity",
+                "the exported problem is a sum of squares (scipy's least_squares): it cannot \
+                 hold gravity's linear potential",
+            ));
+        }
         let state = self.checkpoint();
         self.capture = Some(None);
         let solved = self.solve(
@@ -273,6 +341,9 @@ impl Reconstructor {
     pub fn solve(&mut self, frame: &Frame, options: &Options) -> Result<Geometry> {
         let started = Instant::now();
         frame.check(&self.scene)?;
+        if let Some(g) = &options.gravity {
+            g.check()?;
+        }
         let p = self.scene.module.clone();
         let mut warnings = Vec::new();
         // Per member: its sensed state (or a fallback) and its data weight.
@@ -813,6 +884,7 @@ impl Reconstructor {
         prob.differentiate_frames = options.frames == Frames::Linked;
         let length = prob.term("length");
         let mut attach: Vec<Vec<usize>> = vec![Vec::new(); vertices.len()];
+        let mut members_particles: Vec<Vec<usize>> = Vec::with_capacity(topo.edges().len());
         for (e, edge) in topo.edges().iter().enumerate() {
             let [a, b] = edge.vertices;
             let layout = &layouts[e];
@@ -825,6 +897,7 @@ impl Reconstructor {
             parts.push(b);
             attach[a].push(parts[1]);
             attach[b].push(parts[parts.len() - 2]);
+            members_particles.push(parts.clone());
             // Lengths stiffer than CAP_RATIO times the member's bending stiffness at the scale
             // of its pieces go through the augmented-Lagrangian loop.
             let piece = layout
@@ -887,6 +960,9 @@ impl Reconstructor {
                     }
                 }
             }
+        }
+        if let Some(g) = &options.gravity {
+            prob.loads = gravity_loads(g, &topo, layouts, &members_particles, vertices.len());
         }
         prob.max_step = 0.5
             * layouts
@@ -1127,6 +1203,37 @@ struct SpanTurning {
 /// moment. The row is that yield smoothed over [`ModuleParams::turning_transition`] (a
 /// pseudo-Huber energy, `docs/bench.md`, "Span turning rows"). `None` when the
 /// span has no rigid segment on either side, or the transition is zero (no turning rows).
+/// The constant forces gravity puts on the refinement's particles: per member, each free
+/// span's two bands and each guide's mass, half on each end of its piece; per vertex, its
+/// cylinder's mass ([`Gravity`]). One entry per loaded particle.
+fn gravity_loads(
+    g: &Gravity,
+    topo: &Topology,
+    layouts: &[MemberLayout],
+    members: &[Vec<usize>],
+    vertex_count: usize,
+) -> Vec<(usize, [f64; 3])> {
+    let mut mass: std::collections::BTreeMap<usize, f64> = std::collections::BTreeMap::new();
+    for v in 0..vertex_count.min(topo.vertex_count()) {
+        *mass.entry(v).or_default() += g.cylinder_mass;
+    }
+    for (layout, parts) in layouts.iter().zip(members) {
+        for (k, &(kind, length)) in layout.segments.iter().enumerate() {
+            let m = match kind {
+                SegmentKind::SpanA | SegmentKind::SpanB => 2.0 * g.band_mass_per_metre * length,
+                SegmentKind::Guide => g.guide_mass,
+                SegmentKind::Cylinder => 0.0,
+            };
+            *mass.entry(parts[k]).or_default() += 0.5 * m;
+            *mass.entry(parts[k + 1]).or_default() += 0.5 * m;
+        }
+    }
+    mass.into_iter()
+        .filter(|&(_, m)| m > 0.0)
+        .map(|(i, m)| (i, g.acceleration.map(|a| m * a)))
+        .collect()
+}
+
 fn span_turning(
     p: &ModuleParams,
     layout: &MemberLayout,

@@ -149,6 +149,10 @@ pub(crate) struct Problem {
     /// Residual shifts (multipliers over caps, `f / c`) the stiff rows' multiplier rounds start
     /// from, one per row: the last frame's, for a warm start. Empty: start from zero.
     pub warm_shift: Vec<f64>,
+    /// Constant forces on particles (N): a linear potential `-f . x` in the energy, with no
+    /// curvature (gravity on the members' weight, [`crate::reconstruct::Gravity`]). Fixed
+    /// particles' loads only add a constant and are skipped.
+    pub loads: Vec<(usize, [f64; 3])>,
     /// The stiff rows' shifts at the end of a solve (`w r / c` of the physical problem), one
     /// per row (zero for the others), for the next frame's [`Problem::warm_shift`].
     pub final_shift: Vec<f64>,
@@ -251,13 +255,36 @@ impl Problem {
         &self.row_particles[self.row_offset[k]..self.row_offset[k + 1]]
     }
 
-    /// Energy `1/2 sum w r^2` at the last evaluation.
+    /// Energy `1/2 sum w r^2` at the last evaluation, less the loads' work `sum f . x`.
     pub fn energy(&self) -> f64 {
-        self.r
+        let rows: f64 = self
+            .r
             .iter()
             .zip(&self.row_weight)
             .map(|(r, w)| 0.5 * w * r * r)
+            .sum();
+        rows - self.load_work()
+    }
+
+    /// The loads' work `sum f . x` over the unknown particles at their current positions.
+    pub fn load_work(&self) -> f64 {
+        self.loads
+            .iter()
+            .filter(|(i, _)| self.unknown[*i].is_some())
+            .map(|(i, f)| (0..3).map(|c| f[c] * self.x[*i][c]).sum::<f64>())
             .sum()
+    }
+
+    /// Adds the loads' part of the energy's gradient, `-f` per loaded unknown particle, to `g`
+    /// (three entries per unknown).
+    pub fn add_load_gradient(&self, g: &mut [f64]) {
+        for (i, f) in &self.loads {
+            if let Some(u) = self.unknown[*i] {
+                for c in 0..3 {
+                    g[3 * u + c] -= f[c];
+                }
+            }
+        }
     }
 
     /// Evaluates every row's residual and, with `jacobian`, its gradients.

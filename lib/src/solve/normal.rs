@@ -238,8 +238,8 @@ impl NormalEquations {
         );
     }
 
-    /// Assembles `J^T W J` plus the distance rows' geometric stiffness, and `J^T W r`, from
-    /// the problem's last evaluation (with Jacobian). With `tension_only`, compressed rows'
+    /// Assembles `J^T W J` plus the distance rows' geometric stiffness, and `J^T W r` less the
+    /// loads, from the problem's last evaluation (with Jacobian). With `tension_only`, compressed rows'
     /// (negative) geometric stiffness is left out, which keeps the matrix positive
     /// semi-definite where the full Hessian is not.
     pub fn assemble_with(&mut self, p: &Problem, tension_only: bool) {
@@ -320,6 +320,7 @@ impl NormalEquations {
             }
             k += if twin { 2 } else { 1 };
         }
+        p.add_load_gradient(&mut self.gradient);
         self.gn_diagonal.resize(self.n, 0.0);
         for (j, s) in self.diag_slot.iter().enumerate() {
             for c in 0..3 {
@@ -329,8 +330,8 @@ impl NormalEquations {
         self.add_geometric(p);
     }
 
-    /// `J^T W r` of the problem's last evaluation (with Jacobian), without the matrix, into a
-    /// reused buffer.
+    /// `J^T W r` less the loads at the problem's last evaluation (with Jacobian), without the
+    /// matrix, into a reused buffer.
     pub fn gradient_into(&self, p: &Problem, g: &mut Vec<f64>) {
         g.clear();
         g.resize(3 * p.unknowns, 0.0);
@@ -344,6 +345,7 @@ impl NormalEquations {
                 }
             }
         }
+        p.add_load_gradient(g);
     }
 
     /// Diagonal entries of the Gauss-Newton part `J^T W J`, three per unknown.
@@ -519,4 +521,117 @@ fn diagonal_shift<'a>(
             .enumerate()
             .map(move |(c, &i)| (i, lambda * diag[3 * j + c] + eps))
     })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::solve::eval::Goal;
+    use crate::solve::{Limits, Solver};
+
+    /// A spring (a distance row, weight `k`, rest `rest`) from a fixed particle to a free one;
+    /// both carry a constant load `f` along -z.
+    fn hanging_spring(k: f64, rest: f64, f: f64) -> Problem {
+        let mut p = Problem::default();
+        p.add_particle([0.0, 0.0, 0.0], true);
+        p.add_particle([0.01, 0.0, -rest], false);
+        let t = p.term("length");
+        let row = p.add_row(t, k, &[0, 1]);
+        p.goals.push(Goal::Distance { row, rest });
+        p.loads = vec![(1, [0.0, 0.0, -f]), (0, [0.0, 0.0, -f])];
+        p.max_step = 0.05;
+        p
+    }
+
+    /// The loads enter the energy as `-f . x` and its gradient as `-f`: the assembled and the
+    /// matrix-free gradients both match central differences of the energy (the fixed
+    /// particle's load, a constant, is left out of both).
+    #[test]
+    fn a_load_is_a_linear_potential_in_the_energy_and_its_gradient() {
+        let mut p = hanging_spring(50.0, 0.3, 2.0);
+        p.evaluate(true);
+        let mut g = Vec::new();
+        let ne = NormalEquations::default();
+        ne.gradient_into(&p, &mut g);
+        let mut assembled = NormalEquations::default();
+        assembled.assemble(&p);
+        for c in 0..3 {
+            let h = 1e-6;
+            let at = |d: f64| {
+                let mut q = p.clone();
+                q.x[1][c] += d;
+                q.evaluate(false);
+                q.energy()
+            };
+            let fd = (at(h) - at(-h)) / (2.0 * h);
+            assert!(
+                (fd - g[c]).abs() < 1e-6,
+                "coord {c}: fd {fd}, gradient {}",
+                g[c]
+            );
+            assert!((assembled.gradient[c] - g[c]).abs() < 1e-12);
+        }
+        let without = {
+            let mut q = p.clone();
+            q.loads.clear();
+            q.evaluate(false);
+            q.energy()
+        };
+        assert!((without - p.energy() - (-2.0 * p.x[1][2])).abs() < 1e-12);
+    }
+
+    /// A particle slung between two fixed ones by two springs (weight `k`, rest `rest`, the
+    /// fixed ends `rest` either side of it), loaded by `f` along -z.
+    fn sling(k: f64, rest: f64, f: f64) -> Problem {
+        let mut p = Problem::default();
+        p.add_particle([-rest, 0.0, 0.0], true);
+        p.add_particle([rest, 0.0, 0.0], true);
+        p.add_particle([0.02, 0.0, -0.05], false);
+        let t = p.term("length");
+        for end in [0, 1] {
+            let row = p.add_row(t, k, &[end, 2]);
+            p.goals.push(Goal::Distance { row, rest });
+        }
+        p.loads = vec![(2, [0.0, 0.0, -f])];
+        p.max_step = 0.05;
+        p
+    }
+
+    /// Both solvers hang the load where the springs' pull balances it: at the sag `z` with
+    /// `2 k (s - rest) z / s = f`, `s = sqrt(rest^2 + z^2)` (found here by bisection).
+    #[test]
+    fn both_solvers_hang_a_load_where_the_springs_balance_it() {
+        let (k, rest, f) = (200.0, 0.3, 5.0);
+        let pull = |z: f64| {
+            let s = (rest * rest + z * z).sqrt();
+            2.0 * k * (s - rest) * z / s - f
+        };
+        let (mut lo, mut hi) = (0.0, 1.0);
+        for _ in 0..200 {
+            let mid = 0.5 * (lo + hi);
+            if pull(mid) > 0.0 { hi = mid } else { lo = mid }
+        }
+        let sag = 0.5 * (lo + hi);
+        for solver in [Solver::Fast, Solver::Dr] {
+            let mut p = sling(k, rest, f);
+            let mut ne = NormalEquations::default();
+            let out = solver.run(
+                &mut p,
+                &mut ne,
+                Limits {
+                    tolerance: 1e-6,
+                    max_iterations: if solver == Solver::Fast { 100 } else { 200_000 },
+                },
+            );
+            assert!(out.converged, "{solver:?}: {out:?}");
+            let x = p.x[2];
+            assert!(x[0].abs() < 1e-5 && x[1].abs() < 1e-9, "{solver:?}: {x:?}");
+            assert!(
+                (x[2] + sag).abs() < 1e-6,
+                "{solver:?}: z {} not {}",
+                x[2],
+                -sag
+            );
+        }
+    }
 }
