@@ -1,7 +1,7 @@
 //! What gravity in the reconstruction model changes, on the scenarios whose ground truth
 //! carries a load (`docs/bench.md`, "Gravity").
 //!
-//! `cargo run --release -p meshtwin-bench --example gravity -- [NAME ...]` (default
+//! `cargo run --release -p meshtwin-bench --example gravity -- [NAME|PATH ...]` (default
 //! `wall-gravity saddle-gravity`; truths cached in `meshtwin-speed-cache/` in the system's
 //! temporary directory, the files `meshtwin bench --truth-cache` writes). For each scenario
 //! and each of its frames (the exact band settings and the 2 mm readings), the fast full
@@ -29,7 +29,14 @@ fn main() {
     println!("| scenario | readings | model | iterations | converged | ms | RMS mm | max mm |");
     println!("| --- | --- | --- | ---: | --- | ---: | ---: | ---: |");
     for name in &names {
-        let sc = common::scenario(name);
+        // A name, or a path to a scenario file (e.g. one whose scene changes the model's
+        // stiffness; the truth's cache key does not hold the model's parameters).
+        let sc = if name.ends_with(".json") {
+            meshtwin_bench::Scenario::read(std::path::Path::new(name))
+                .unwrap_or_else(|e| panic!("{name}: {e}"))
+        } else {
+            common::scenario(name)
+        };
         let (gt, _) = ground_truth_cached(&sc, &PhysicsOptions::default(), Some(&dir))
             .unwrap_or_else(|e| panic!("{name}: ground truth: {e}"));
         for (readings, frame) in [("exact", &gt.state.exact), ("2 mm", &gt.state.quantised)] {
