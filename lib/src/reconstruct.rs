@@ -29,7 +29,6 @@ use crate::sensing::{LADDER_RESOLUTION, Reading, Sensed};
 use crate::solve::{
     ExportedProblem, Goal, Limits, NormalEquations, Outcome, Problem, Solver, softest_vertex_motion,
 };
-use crate::topology::Topology;
 
 type V3 = Vector3<f64>;
 type Vertices = Vec<[f64; 3]>;
@@ -962,7 +961,8 @@ impl Reconstructor {
             }
         }
         if let Some(g) = &options.gravity {
-            prob.loads = gravity_loads(g, &topo, layouts, &members_particles, vertices.len());
+            prob.loads =
+                gravity_loads(g, layouts, &members_particles, vertices.len(), prob.x.len());
         }
         prob.max_step = 0.5
             * layouts
@@ -1195,27 +1195,20 @@ struct SpanTurning {
     weight: f64,
 }
 
-/// The turning row of one free span (`span`: [`SegmentKind::SpanA`] or `SpanB`) of a member
-/// laid out as `layout` with joint rest angles `angles`: the span's two bands hold its turning
-/// by their axial stiffness until the one in compression buckles, at the clamped Euler load
-/// `4 pi^2 EI_band / L^2` (`EI_band` half the pair's bending stiffness, `L` the span's length),
-/// a moment of that load times the band spacing; beyond it the turning changes at about that
-/// moment. The row is that yield smoothed over [`ModuleParams::turning_transition`] (a
-/// pseudo-Huber energy, `docs/bench.md`, "Span turning rows"). `None` when the
-/// span has no rigid segment on either side, or the transition is zero (no turning rows).
-/// The constant forces gravity puts on the refinement's particles: per member, each free
-/// span's two bands and each guide's mass, half on each end of its piece; per vertex, its
-/// cylinder's mass ([`Gravity`]). One entry per loaded particle.
+/// The constant forces gravity puts on the refinement's `particle_count` particles (the
+/// first `vertex_count` the vertices): per member, each free span's two bands and each
+/// guide's mass, half on each end of its piece; per vertex, its cylinder's mass ([`Gravity`]).
+/// One entry per loaded particle.
 fn gravity_loads(
     g: &Gravity,
-    topo: &Topology,
     layouts: &[MemberLayout],
     members: &[Vec<usize>],
     vertex_count: usize,
+    particle_count: usize,
 ) -> Vec<(usize, [f64; 3])> {
-    let mut mass: std::collections::BTreeMap<usize, f64> = std::collections::BTreeMap::new();
-    for v in 0..vertex_count.min(topo.vertex_count()) {
-        *mass.entry(v).or_default() += g.cylinder_mass;
+    let mut mass = vec![0.0; particle_count];
+    for m in &mut mass[..vertex_count] {
+        *m += g.cylinder_mass;
     }
     for (layout, parts) in layouts.iter().zip(members) {
         for (k, &(kind, length)) in layout.segments.iter().enumerate() {
@@ -1224,16 +1217,25 @@ fn gravity_loads(
                 SegmentKind::Guide => g.guide_mass,
                 SegmentKind::Cylinder => 0.0,
             };
-            *mass.entry(parts[k]).or_default() += 0.5 * m;
-            *mass.entry(parts[k + 1]).or_default() += 0.5 * m;
+            mass[parts[k]] += 0.5 * m;
+            mass[parts[k + 1]] += 0.5 * m;
         }
     }
     mass.into_iter()
+        .enumerate()
         .filter(|&(_, m)| m > 0.0)
         .map(|(i, m)| (i, g.acceleration.map(|a| m * a)))
         .collect()
 }
 
+/// The turning row of one free span (`span`: [`SegmentKind::SpanA`] or `SpanB`) of a member
+/// laid out as `layout` with joint rest angles `angles`: the span's two bands hold its turning
+/// by their axial stiffness until the one in compression buckles, at the clamped Euler load
+/// `4 pi^2 EI_band / L^2` (`EI_band` half the pair's bending stiffness, `L` the span's length),
+/// a moment of that load times the band spacing; beyond it the turning changes at about that
+/// moment. The row is that yield smoothed over [`ModuleParams::turning_transition`] (a
+/// pseudo-Huber energy, `docs/bench.md`, "Span turning rows"). `None` when the
+/// span has no rigid segment on either side, or the transition is zero (no turning rows).
 fn span_turning(
     p: &ModuleParams,
     layout: &MemberLayout,
