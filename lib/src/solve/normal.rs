@@ -257,68 +257,16 @@ impl NormalEquations {
         self.gradient.iter_mut().for_each(|v| *v = 0.0);
         let mut k = 0;
         while k < p.rows() {
-            // A row and, when it has the same particles, the next one (weight 0 otherwise).
-            // The gradient's weights, and the matrix's (scaled by each row's curvature).
-            let twin = self.twin[k];
-            let w = p.row_weight[k];
-            let r = p.r[k];
-            let o = p.row_offset[k];
-            let (w2, r2, o2) = if twin {
-                (p.row_weight[k + 1], p.r[k + 1], p.row_offset[k + 1])
+            // A row and, when it has the same particles, the next one: two copies of the
+            // pass, so that a single row does not carry its absent twin's zeros through every
+            // block.
+            if self.twin[k] {
+                self.add_rows::<true>(p, k);
+                k += 2;
             } else {
-                (0.0, 0.0, o)
-            };
-            let wm = w * p.row_curvature[k];
-            let wm2 = if twin {
-                w2 * p.row_curvature[k + 1]
-            } else {
-                0.0
-            };
-            let parts = p.particles_of(k);
-            let mut pair = self.pair_offset[k];
-            for (a, &pa) in parts.iter().enumerate() {
-                let ga = p.jac[o + a];
-                let ha = p.jac[o2 + a];
-                if let Some(ia) = p.unknown[pa] {
-                    for c in 0..3 {
-                        self.gradient[3 * ia + c] += w * r * ga[c] + w2 * r2 * ha[c];
-                    }
-                }
-                for (boff, &pb) in parts[a..].iter().enumerate() {
-                    let s = self.pair_slot[pair];
-                    pair += 1;
-                    if s == FIXED {
-                        continue;
-                    }
-                    let s = s as usize;
-                    let gb = p.jac[o + a + boff];
-                    let hb = p.jac[o2 + a + boff];
-                    let (ia, ib) = (p.unknown[pa].unwrap_or(0), p.unknown[pb].unwrap_or(0));
-                    let (la, lb) = (self.place[ia], self.place[ib]);
-                    // Block (R, C) below the diagonal (R the later place) holds g_R g_C^T;
-                    // entry (x, y) is row 3R+x, column 3C+y.
-                    let (gr, gc, hr, hc, same) = if la > lb {
-                        (ga, gb, ha, hb, false)
-                    } else if la < lb {
-                        (gb, ga, hb, ha, false)
-                    } else {
-                        (ga, gb, ha, hb, true)
-                    };
-                    let c = la.min(lb);
-                    let q3 = s - self.col_ptr[3 * c]; // 3 * q
-                    for y in 0..3 {
-                        let col_start = self.col_ptr[3 * c + y] + q3 - y;
-                        let first = if same { y } else { 0 };
-                        let (wy, w2y) = (wm * gc[y], wm2 * hc[y]);
-                        // Distinct particles have distinct unknowns, so `same` means a
-                        // particle paired with itself: its diagonal block gets g g^T.
-                        for x in first..3 {
-                            self.values[col_start + x] += gr[x] * wy + hr[x] * w2y;
-                        }
-                    }
-                }
+                self.add_rows::<false>(p, k);
+                k += 1;
             }
-            k += if twin { 2 } else { 1 };
         }
         p.add_load_gradient(&mut self.gradient);
         self.gn_diagonal.resize(self.n, 0.0);
@@ -328,6 +276,78 @@ impl NormalEquations {
             }
         }
         self.add_geometric(p);
+    }
+
+    /// Adds row `k`'s Gauss-Newton blocks and gradient, and with `TWIN` those of row `k + 1`
+    /// over the same particles, in one pass over the particle pairs.
+    fn add_rows<const TWIN: bool>(&mut self, p: &Problem, k: usize) {
+        // The gradient's weights, and the matrix's (scaled by each row's curvature).
+        let w = p.row_weight[k];
+        let r = p.r[k];
+        let o = p.row_offset[k];
+        let (w2, r2, o2) = if TWIN {
+            (p.row_weight[k + 1], p.r[k + 1], p.row_offset[k + 1])
+        } else {
+            (0.0, 0.0, o)
+        };
+        let wm = w * p.row_curvature[k];
+        let wm2 = if TWIN {
+            w2 * p.row_curvature[k + 1]
+        } else {
+            0.0
+        };
+        let parts = p.particles_of(k);
+        let mut pair = self.pair_offset[k];
+        for (a, &pa) in parts.iter().enumerate() {
+            let ga = p.jac[o + a];
+            let ha = p.jac[o2 + a];
+            if let Some(ia) = p.unknown[pa] {
+                for c in 0..3 {
+                    self.gradient[3 * ia + c] += if TWIN {
+                        w * r * ga[c] + w2 * r2 * ha[c]
+                    } else {
+                        w * r * ga[c]
+                    };
+                }
+            }
+            for (boff, &pb) in parts[a..].iter().enumerate() {
+                let s = self.pair_slot[pair];
+                pair += 1;
+                if s == FIXED {
+                    continue;
+                }
+                let s = s as usize;
+                let gb = p.jac[o + a + boff];
+                let hb = p.jac[o2 + a + boff];
+                let (ia, ib) = (p.unknown[pa].unwrap_or(0), p.unknown[pb].unwrap_or(0));
+                let (la, lb) = (self.place[ia], self.place[ib]);
+                // Block (R, C) below the diagonal (R the later place) holds g_R g_C^T;
+                // entry (x, y) is row 3R+x, column 3C+y.
+                let (gr, gc, hr, hc, same) = if la > lb {
+                    (ga, gb, ha, hb, false)
+                } else if la < lb {
+                    (gb, ga, hb, ha, false)
+                } else {
+                    (ga, gb, ha, hb, true)
+                };
+                let c = la.min(lb);
+                let q3 = s - self.col_ptr[3 * c]; // 3 * q
+                for y in 0..3 {
+                    let col_start = self.col_ptr[3 * c + y] + q3 - y;
+                    let first = if same { y } else { 0 };
+                    let (wy, w2y) = (wm * gc[y], wm2 * hc[y]);
+                    // Distinct particles have distinct unknowns, so `same` means a
+                    // particle paired with itself: its diagonal block gets g g^T.
+                    for x in first..3 {
+                        self.values[col_start + x] += if TWIN {
+                            gr[x] * wy + hr[x] * w2y
+                        } else {
+                            gr[x] * wy
+                        };
+                    }
+                }
+            }
+        }
     }
 
     /// `J^T W r` less the loads at the problem's last evaluation (with Jacobian), without the
