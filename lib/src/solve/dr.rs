@@ -83,10 +83,8 @@ fn jacobi_move(p: &Problem) -> Vec<f64> {
             }
         }
     }
-    for (i, f) in &p.loads {
-        if let Some(u) = p.unknown[*i] {
-            grads[u] -= Vector3::from(*f);
-        }
+    for (_, u, f) in p.unknown_loads() {
+        grads[u] -= Vector3::from(*f);
     }
     let mut out = vec![0.0; 3 * p.unknowns];
     for j in 0..p.unknowns {

@@ -266,23 +266,27 @@ impl Problem {
         rows - self.load_work()
     }
 
-    /// The loads' work `sum f . x` over the unknown particles at their current positions.
-    pub fn load_work(&self) -> f64 {
+    /// The loads on unknown particles: (particle, its unknown block, force). Fixed particles'
+    /// loads only add a constant to the energy and are skipped.
+    pub fn unknown_loads(&self) -> impl Iterator<Item = (usize, usize, &[f64; 3])> + '_ {
         self.loads
             .iter()
-            .filter(|(i, _)| self.unknown[*i].is_some())
-            .map(|(i, f)| (0..3).map(|c| f[c] * self.x[*i][c]).sum::<f64>())
+            .filter_map(|(i, f)| self.unknown[*i].map(|u| (*i, u, f)))
+    }
+
+    /// The loads' work `sum f . x` over the unknown particles at their current positions.
+    pub fn load_work(&self) -> f64 {
+        self.unknown_loads()
+            .map(|(i, _, f)| (0..3).map(|c| f[c] * self.x[i][c]).sum::<f64>())
             .sum()
     }
 
     /// Adds the loads' part of the energy's gradient, `-f` per loaded unknown particle, to `g`
     /// (three entries per unknown).
     pub fn add_load_gradient(&self, g: &mut [f64]) {
-        for (i, f) in &self.loads {
-            if let Some(u) = self.unknown[*i] {
-                for c in 0..3 {
-                    g[3 * u + c] -= f[c];
-                }
+        for (_, u, f) in self.unknown_loads() {
+            for c in 0..3 {
+                g[3 * u + c] -= f[c];
             }
         }
     }
