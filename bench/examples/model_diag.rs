@@ -9,6 +9,9 @@
 //!   guide axis) against the band differential's `(e_o - e_i)/d`, and how far the outer and
 //!   inner bands bow apart at mid-span (`SPANS=1` lists every span);
 //! - the span chords of the truth's six-point polyline against the sensed arc lengths;
+//! - the span chords (clamp to guide end) against the sensed arc, its chord at the sensed
+//!   turning, and the arc less half the band spacing times the turning the clamps miss
+//!   (`|truth - sensed|`: the bowed band's excess), from exact and from 2 mm readings;
 //! - the refinement's energy per goal kind at the truth, the bend rows' in-plane and lateral
 //!   parts apart (exact readings, and "oracle" readings
 //!   made of the truth's own span arc lengths and turnings), and where the full pipeline goes
@@ -17,7 +20,8 @@
 //!   readings: RMS and largest error over the free vertices (`VERT=1`: per vertex,
 //!   `TERMS=1`: residuals per term, `MAXIT=N`: the iteration budget, `SEG=N`: only the full
 //!   pipeline with N pieces per span, `TURN=x`: the span turning rows' transition angle, rad,
-//!   0 for none; `RUST_LOG=meshtwin=trace`: the solvers' steps on stderr).
+//!   0 for none; `ORACLE_CHORD=1`: the oracle's span lengths are the truth's span chords
+//!   instead of its bands' mean arc; `RUST_LOG=meshtwin=trace`: the solvers' steps on stderr).
 //!
 //! `cargo run --release -p meshtwin-bench --example model_diag -- wall net4`
 mod common;
@@ -34,6 +38,11 @@ use meshtwin_truth::{
 use nalgebra::Vector3;
 
 type V3 = Vector3<f64>;
+/// `sin x / x`, 1 at 0.
+fn sinc(x: f64) -> f64 {
+    if x.abs() < 1e-9 { 1.0 } else { x.sin() / x }
+}
+
 fn v3(a: [f64; 3]) -> V3 {
     V3::new(a[0], a[1], a[2])
 }
@@ -113,6 +122,7 @@ fn main() {
         let mut dturn = Vec::new();
         let mut oracle_edges = Vec::new();
         let mut bow = Vec::new();
+        let mut chord_gap: Vec<[f64; 5]> = Vec::new();
         for (e, edge) in topo.edges().iter().enumerate() {
             let [a, b] = edge.vertices;
             let na = v3(sol.vertices[a].axes[2]);
@@ -144,7 +154,27 @@ fn main() {
                 let k = bands[o].len() / 2;
                 bow.push((v3(bands[o][k]) - v3(bands[i][k])).norm() - p.band_spacing);
             }
-            let spans = [0.5 * (arc(0) + arc(1)), 0.5 * (arc(2) + arc(3))];
+            // The span chords (clamp to guide end, straight) against what predicts them.
+            let chords = [(q(ga) - q(1)).norm(), (q(nc - 2) - q(gb)).norm()];
+            let sq = quant.edges[e].as_ref().unwrap().sensed(p);
+            let tq = sq.turning.unwrap();
+            for (k, (&chord, phi)) in chords.iter().zip([ta, tb]).enumerate() {
+                let (l, theta) = (s.spans[k], t[k]);
+                let bowed = l - 0.5 * p.band_spacing * (theta - phi).abs();
+                let bowed_2mm = sq.spans[k] - 0.5 * p.band_spacing * (tq[k] - phi).abs();
+                chord_gap.push([
+                    chord - l,
+                    chord - l * sinc(0.5 * theta),
+                    chord - bowed,
+                    chord - bowed * sinc(0.5 * phi),
+                    chord - bowed_2mm,
+                ]);
+            }
+            let spans = if std::env::var("ORACLE_CHORD").is_ok() {
+                chords
+            } else {
+                [0.5 * (arc(0) + arc(1)), 0.5 * (arc(2) + arc(3))]
+            };
             oracle_edges.push(Some(Reading::from_state(p, spans, [ta, tb], true)));
             if std::env::var("SPANS").is_ok() {
                 println!(
@@ -173,6 +203,24 @@ fn main() {
             bow.iter().cloned().fold(0.0f64, |m, x| m.max(x.abs())) * 1e3,
         );
         println!("start error {:.1} mm", err(&sc, &sc.scene.vertices, &tv).0);
+        for (j, what) in [
+            "the sensed arc",
+            "the sensed arc's chord at the sensed turning",
+            "the sensed arc less d/2 |truth turning - sensed|",
+            "that, its chord at the truth turning",
+            "the 2 mm readings' arc less d/2 |truth turning - their turning|",
+        ]
+        .iter()
+        .enumerate()
+        {
+            let c: Vec<f64> = chord_gap.iter().map(|x| x[j]).collect();
+            println!(
+                "span chord minus {what}: mean {:+.3} rms {:.3} max {:.3} mm",
+                c.iter().sum::<f64>() / c.len() as f64 * 1e3,
+                rms(&c) * 1e3,
+                c.iter().cloned().fold(0.0f64, |m, x| m.max(x.abs())) * 1e3
+            );
+        }
         let oracle = Frame::new(1.0, oracle_edges);
         if let Ok(seg) = std::env::var("SEG") {
             sc.scene.module.segments = seg.parse().unwrap();
