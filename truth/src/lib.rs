@@ -30,4 +30,4 @@ pub use solver::{SolveReport, SolverOptions};
 /// This crate's version and the revision of the simulator's behaviour within it (a cached
 /// ground truth is kept per value: revision 2 continues a final solve that ended unconverged,
 /// revision 3 splits a stiffness stage that does not converge).
-pub const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+r3");
+pub const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+r4");

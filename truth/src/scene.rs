@@ -610,9 +610,13 @@ impl TruthSim {
             }
         }
         let solver = self.opts.solver;
-        let stages = stiffen(&mut self.model, soft, |model, scale| {
+        let stages = stiffen(&mut self.model, soft, |model, scale, budget| {
             model.predict_stiffness_scale(scale)?;
-            model.solve(&solver)
+            let mut opts = solver;
+            if let Some(b) = budget {
+                opts.max_iterations = opts.max_iterations.min(b);
+            }
+            model.solve(&opts)
         })?;
         iterations += stages.iterations;
         load_steps += stages.stages;
@@ -690,13 +694,6 @@ const FINAL_CONTINUATIONS: usize = 3;
 /// tolerances.
 const CONTINUE_WITHIN: f64 = 100.0;
 
-/// Continues a final solve `rep` that ran out of iterations close to its tolerances, from
-/// where it stopped, [`FINAL_CONTINUATIONS`] times at most and while each continuation still
-/// lowers the energy; `solve` runs one more equilibrium solve from the current state, and its
-/// iterations are added to `iterations`. The last stiffness stage can creep along a soft mode
-/// (the cylinder's twist: 200 iterations to 2e-5 N against 1e-5, the residual shrinking 3 %
-/// an iteration). A solve far from its tolerances (the saddle's 95 % state at 0.01 N, its
-/// residual rising as the energy falls by 1e-11 J an iteration) is returned as it is.
 /// What the stiffness stages did: iterations over every attempt (split ones included), stages
 /// kept, and the last kept stage's report (`None` when the start was already stiff).
 struct Stiffened {
@@ -710,6 +707,9 @@ struct Stiffened {
 /// is taken back (`model` restored to its state before it) and split at its geometric middle,
 /// down to `MIN_STIFFNESS_FACTOR`, as a failed load step is halved; a stage at that factor is
 /// kept converged or not. After a stage converges the factor is squared, back toward ten.
+/// `stage` gets an iteration budget for a stage that could still be split
+/// (`SPLITTABLE_STAGE_BUDGET`; `None`: the solver's own): a split costs less than a stage
+/// that crawls.
 ///
 /// A factor of ten at once can leave Newton crawling: the random framed grids of `docs/bench.md`
 /// ("Random scenes") released 8 J of the soft state's stretch in their last stage, the residual
@@ -717,7 +717,7 @@ struct Stiffened {
 fn stiffen<M: Clone>(
     model: &mut M,
     soft: f64,
-    mut stage: impl FnMut(&mut M, f64) -> Result<SolveReport, TruthError>,
+    mut stage: impl FnMut(&mut M, f64, Option<usize>) -> Result<SolveReport, TruthError>,
 ) -> Result<Stiffened, TruthError> {
     let mut out = Stiffened {
         iterations: 0,
@@ -728,12 +728,20 @@ fn stiffen<M: Clone>(
     let mut factor = 10.0_f64;
     while k < 1.0 {
         let next = (k * factor).min(1.0);
-        let saved = model.clone();
-        let rep = stage(model, next)?;
-        out.iterations += rep.iterations;
-        // What was tried: the last stage may have been cut short at 1.
+        // What is tried: the last stage may be cut short at 1.
         let tried = next / k;
-        if rep.converged || tried <= MIN_STIFFNESS_FACTOR {
+        let splittable = tried > MIN_STIFFNESS_FACTOR;
+        let saved = model.clone();
+        let rep = stage(model, next, splittable.then_some(SPLITTABLE_STAGE_BUDGET))?;
+        out.iterations += rep.iterations;
+        tracing::debug!(
+            from = k,
+            to = next,
+            iterations = rep.iterations,
+            converged = rep.converged,
+            "stiffness stage"
+        );
+        if rep.converged || !splittable {
             if rep.converged {
                 factor = (tried * tried).min(10.0);
             } else {
@@ -756,6 +764,20 @@ fn stiffen<M: Clone>(
 /// splits of a factor of ten).
 const MIN_STIFFNESS_FACTOR: f64 = 1.34;
 
+/// Most iterations a stiffness stage that could still be split is given (a stage at
+/// [`MIN_STIFFNESS_FACTOR`] gets the solver's whole budget). On the bench's scenes a stage
+/// that converges takes at most 99 iterations (the shelves), a split half up to 124 (the
+/// cylinder's, now split further); the 10 224-module net's last stage ran the whole 200
+/// (27 min) before it was split (`docs/truth.md`, "How it is solved").
+const SPLITTABLE_STAGE_BUDGET: usize = 100;
+
+/// Continues a final solve `rep` that ran out of iterations close to its tolerances, from
+/// where it stopped, [`FINAL_CONTINUATIONS`] times at most and while each continuation still
+/// lowers the energy; `solve` runs one more equilibrium solve from the current state, and its
+/// iterations are added to `iterations`. The last stiffness stage can creep along a soft mode
+/// (the cylinder's twist: 200 iterations to 2e-5 N against 1e-5, the residual shrinking 3 %
+/// an iteration). A solve far from its tolerances (the saddle's 95 % state at 0.01 N, its
+/// residual rising as the energy falls by 1e-11 J an iteration) is returned as it is.
 fn continue_final(
     mut rep: SolveReport,
     tol: &SolverOptions,
@@ -810,7 +832,7 @@ mod tests {
     fn attempts(soft: f64, limit: f64) -> (f64, Stiffened, Vec<(f64, f64, bool)>) {
         let mut log = Vec::new();
         let mut scale = soft;
-        let out = stiffen(&mut scale, soft, |at, to| {
+        let out = stiffen(&mut scale, soft, |at, to, _| {
             let converged = to / *at <= limit * (1.0 + 1e-12);
             log.push((*at, to, converged));
             *at = to;
@@ -878,6 +900,54 @@ mod tests {
         let kept_factor = log[3].1 / log[3].0;
         assert!((kept_factor - 10f64.powf(0.125)).abs() < 1e-9);
         assert!(out.stages <= 32 && log.len() <= out.stages + 3);
+    }
+
+    /// Stages of a mock model that needs `needed(factor)` iterations to converge over a
+    /// factor: the factor and the budget of every attempt, and what [`stiffen`] reports.
+    fn budgeted(needed: impl Fn(f64) -> usize) -> (Stiffened, Vec<(f64, Option<usize>, bool)>) {
+        let mut log = Vec::new();
+        let mut scale = 1e-4;
+        let out = stiffen(&mut scale, 1e-4, |at, to, budget| {
+            let factor = to / *at;
+            let (need, allowed) = (needed(factor), budget.unwrap_or(200));
+            let converged = need <= allowed;
+            log.push((factor, budget, converged));
+            *at = to;
+            Ok(report(converged, need.min(allowed), 0.0, 0.0))
+        })
+        .expect("mock stages do not fail");
+        assert_eq!(scale, 1.0);
+        (out, log)
+    }
+
+    /// A stage that could still be split is given `SPLITTABLE_STAGE_BUDGET` iterations, and
+    /// one at the smallest factor the solver's whole budget: a stage that would crawl to
+    /// convergence is split instead, and the last resort is not cut short.
+    #[test]
+    fn a_stage_that_could_be_split_gets_a_smaller_budget() {
+        let min = MIN_STIFFNESS_FACTOR * (1.0 + 1e-12);
+        // Factors of ten crawl (150 iterations), halves converge in 20: every factor of ten
+        // is cut at the budget and split once.
+        let (out, log) = budgeted(|f| if f > 4.0 { 150 } else { 20 });
+        assert!(
+            log.iter()
+                .all(|&(f, budget, _)| f <= min || budget == Some(SPLITTABLE_STAGE_BUDGET))
+        );
+        assert!(log.iter().all(|&(f, _, ok)| ok == (f <= 4.0)));
+        let failed = log.iter().filter(|a| !a.2).count();
+        assert!(failed >= 4);
+        assert_eq!(
+            out.iterations,
+            20 * out.stages + SPLITTABLE_STAGE_BUDGET * failed
+        );
+        // Every stage needs more than the smaller budget: split down to the smallest factor,
+        // which gets the whole budget and converges there.
+        let (out, log) = budgeted(|_| 150);
+        assert!(out.last.expect("stages ran").converged);
+        for &(f, budget, ok) in &log {
+            assert_eq!(f <= min, budget.is_none(), "factor {f}, budget {budget:?}");
+            assert_eq!(ok, budget.is_none());
+        }
     }
 
     /// A solve that ran out of iterations near its tolerances is continued until it
