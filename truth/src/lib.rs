@@ -29,5 +29,6 @@ pub use solver::{SolveReport, SolverOptions};
 
 /// This crate's version and the revision of the simulator's behaviour within it (a cached
 /// ground truth is kept per value: revision 2 continues a final solve that ended unconverged,
-/// revision 3 splits a stiffness stage that does not converge).
+/// revision 3 splits a stiffness stage that does not converge, revision 4 gives a stage that
+/// could still be split 100 iterations).
 pub const VERSION: &str = concat!(env!("CARGO_PKG_VERSION"), "+r4");
