@@ -21,7 +21,8 @@
 //! solver move the converged geometry?). `REPEAT_S=S` changes the time spent per run;
 //! `RUNS=full-cold,coarse-warm` keeps only those runs; `FRAMES=frozen` freezes the bend rows'
 //! frames during each step (`meshtwin::Frames`); `TOL=M` sets the solver's tolerance
-//! (metres; default the library's).
+//! (metres; default the library's); `BUDGET=N` the iteration budget of each pass (as the
+//! bench's budget sweep sets it).
 
 mod common;
 
@@ -122,6 +123,10 @@ fn main() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(Options::default().tolerance);
+    let max_iterations = std::env::var("BUDGET")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(Options::default().max_iterations);
     let frames = match std::env::var("FRAMES").as_deref() {
         Ok("frozen") => Frames::Frozen,
         _ => Frames::Linked,
@@ -141,6 +146,7 @@ fn main() {
                 variant,
                 tolerance,
                 frames,
+                max_iterations,
                 ..Options::default()
             };
             for warm in [false, true] {
@@ -161,10 +167,15 @@ fn main() {
                     || (!big && spent.elapsed().as_secs_f64() < repeat_s && times.len() < 15)
                 {
                     // Warm: a reconstructor that has just reconstructed the 95 % frame, as in a
-                    // stream (its result and its multipliers carry over); not timed.
+                    // stream (its result and its multipliers carry over), to convergence
+                    // whatever the budget; not timed.
                     let mut r = Reconstructor::new(sc.scene.clone());
                     if warm {
-                        r.solve(&t.before, &options).expect("warm-up solve");
+                        let converge = Options {
+                            max_iterations: Options::default().max_iterations,
+                            ..options.clone()
+                        };
+                        r.solve(&t.before, &converge).expect("warm-up solve");
                     }
                     let started = Instant::now();
                     let cpu_started = cpu_seconds();
