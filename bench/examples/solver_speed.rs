@@ -173,7 +173,7 @@ fn main() {
                     if warm {
                         let converge = Options {
                             max_iterations: Options::default().max_iterations,
-                            ..options.clone()
+                            ..options
                         };
                         r.solve(&t.before, &converge).expect("warm-up solve");
                     }
