@@ -708,8 +708,8 @@ struct Stiffened {
 /// down to `MIN_STIFFNESS_FACTOR`, as a failed load step is halved; a stage at that factor is
 /// kept converged or not. After a stage converges the factor is squared, back toward ten.
 /// `stage` gets an iteration budget for a stage that could still be split
-/// (`SPLITTABLE_STAGE_BUDGET`; `None`: the solver's own): a split costs less than a stage
-/// that crawls.
+/// (`SPLITTABLE_STAGE_BUDGET`; `None`: the solver's own), which bounds what a failed attempt
+/// costs.
 ///
 /// A factor of ten at once can leave Newton crawling: the random framed grids of `docs/bench.md`
 /// ("Random scenes") released 8 J of the soft state's stretch in their last stage, the residual
@@ -768,7 +768,9 @@ const MIN_STIFFNESS_FACTOR: f64 = 1.34;
 /// [`MIN_STIFFNESS_FACTOR`] gets the solver's whole budget). On the bench's scenes a stage
 /// that converges takes at most 99 iterations (the shelves), a split half up to 124 (the
 /// cylinder's, now split further); the 10 224-module net's last stage ran the whole 200
-/// (27 min) before it was split (`docs/truth.md`, "How it is solved").
+/// (27 min) before it was split. That net's stages near full stiffness need about a hundred
+/// iterations even over the smallest factor, so on it the smaller budget only trades one
+/// failed attempt for several (`docs/truth.md`, "Measured").
 const SPLITTABLE_STAGE_BUDGET: usize = 100;
 
 /// Continues a final solve `rep` that ran out of iterations close to its tolerances, from
