@@ -202,7 +202,11 @@ fn augmented_lagrangian(
             moved = moved.max((shift - p.row_shift[k]).abs());
             p.row_shift[k] = shift;
         }
-        let done = o.converged && inner_tolerance <= limits.tolerance && moved < limits.tolerance;
+        // Done when the multipliers have stopped moving and the round's problem is solved to
+        // the tolerance asked for: by a round asked for it, or by a looser round whose last
+        // step was already below it (a frame that starts at its own answer).
+        let solved = inner_tolerance <= limits.tolerance || o.step < limits.tolerance;
+        let done = o.converged && solved && moved < limits.tolerance;
         tracing::trace!(
             round,
             inner = o.iterations,
