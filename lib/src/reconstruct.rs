@@ -213,6 +213,21 @@ pub struct Reconstructor {
     pub(crate) refine_hook: Option<RefineHook>,
     /// When set, the refinement pass writes its problem here instead of solving it.
     capture: Option<Option<ExportedProblem>>,
+    /// The inputs and answer of the last solve that converged, returned again for a frame
+    /// with the same inputs ([`Reconstructor::solve`]).
+    last: Option<LastSolve>,
+}
+
+/// What a converged solve was given and what it returned: a frame that gives the same
+/// sensed states, the same weights (the same readings missing) and the same options has the
+/// same answer, and a stream's frames mostly repeat (a person turns one module at a time;
+/// the relay sweeps at some 60 frames a second, the 2 mm cells change far less often).
+#[derive(Clone, Debug)]
+struct LastSolve {
+    sensed: Vec<Sensed>,
+    weight: Vec<f64>,
+    options: Options,
+    geometry: Geometry,
 }
 
 /// What a [`Reconstructor`] carries from one frame to the next: the previous result it
@@ -226,6 +241,7 @@ pub struct Checkpoint {
     previous: Option<(Variant, Vertices, Members)>,
     refine_shift: Option<Vec<f64>>,
     last_sensed: Vec<Option<Sensed>>,
+    last: Option<LastSolve>,
 }
 
 /// Edits a refinement problem before it is solved (see [`Reconstructor::refine_hook`]).
@@ -247,6 +263,7 @@ impl Reconstructor {
             start_normals,
             refine_hook: None,
             capture: None,
+            last: None,
         }
     }
 
@@ -259,6 +276,7 @@ impl Reconstructor {
     pub fn reset(&mut self) {
         self.previous = None;
         self.refine_shift = None;
+        self.last = None;
     }
 
     /// The state the next frame starts from (see [`Checkpoint`]).
@@ -267,6 +285,7 @@ impl Reconstructor {
             previous: self.previous.clone(),
             refine_shift: self.refine_shift.clone(),
             last_sensed: self.last_sensed.clone(),
+            last: self.last.clone(),
         }
     }
 
@@ -291,6 +310,7 @@ impl Reconstructor {
         self.previous = checkpoint.previous.clone();
         self.refine_shift = checkpoint.refine_shift.clone();
         self.last_sensed = checkpoint.last_sensed.clone();
+        self.last = checkpoint.last.clone();
         Ok(())
     }
 
@@ -300,6 +320,7 @@ impl Reconstructor {
         self.previous = Some((variant, geometry.vertices.clone(), geometry.members.clone()));
         // The multipliers belong to this reconstructor's own last result, not to this one.
         self.refine_shift = None;
+        self.last = None;
     }
 
     /// The refinement problem that [`Reconstructor::solve`] with the full variant would solve
@@ -337,6 +358,12 @@ impl Reconstructor {
 
     /// Reconstructs the geometry of one frame. Warm-starts from the previous frame's result
     /// when there is one for the same variant.
+    ///
+    /// A frame whose readings say what the last frame's said (the same sensed spans and
+    /// turnings, the same modules without a reading) under the same options, after a solve
+    /// that converged, is not solved again: that solve's geometry is returned, with
+    /// `iterations` 0 and this call's `seconds`. A solve that did not converge is carried on
+    /// by the next frame instead, so that a stream of repeated frames goes on converging.
     pub fn solve(&mut self, frame: &Frame, options: &Options) -> Result<Geometry> {
         let started = Instant::now();
         frame.check(&self.scene)?;
@@ -388,6 +415,20 @@ impl Reconstructor {
                 frame.edges.len()
             ));
         }
+        if self.refine_hook.is_none()
+            && self.capture.is_none()
+            && let Some(last) = &self.last
+            && last.options == *options
+            && last.sensed == sensed
+            && last.weight == weight
+        {
+            let mut geometry = last.geometry.clone();
+            geometry.iterations = 0;
+            geometry.seconds = started.elapsed().as_secs_f64();
+            tracing::trace!("readings unchanged since the last converged solve: its answer kept");
+            return Ok(geometry);
+        }
+        self.last = None;
         let layouts: Vec<MemberLayout> = sensed
             .iter()
             .map(|s| p.layout(s.spans[0], s.spans[1]))
@@ -545,7 +586,7 @@ impl Reconstructor {
             }
         }
         self.previous = Some((options.variant, vertices.clone(), members.clone()));
-        Ok(Geometry {
+        let geometry = Geometry {
             format: GEOMETRY_FORMAT.to_string(),
             vertices,
             members,
@@ -555,7 +596,16 @@ impl Reconstructor {
             residuals,
             terms,
             warnings,
-        })
+        };
+        if geometry.converged && self.refine_hook.is_none() && self.capture.is_none() {
+            self.last = Some(LastSolve {
+                sensed,
+                weight,
+                options: *options,
+                geometry: geometry.clone(),
+            });
+        }
+        Ok(geometry)
     }
 
     /// The softest vertex motion of a solved refinement problem and how much the readings

@@ -355,3 +355,58 @@ fn a_restored_checkpoint_solves_the_next_frame_as_the_stream_would() {
     assert_eq!(after_refusal.vertices, fresh.vertices);
     assert_eq!(after_refusal.iterations, fresh.iterations);
 }
+
+#[test]
+fn a_repeated_frame_returns_the_last_converged_answer_and_a_changed_one_is_solved() {
+    let scene = wall();
+    let (before, after) = (bulged_wall(&scene, 0.9), bulged_wall(&scene, 1.0));
+    let mut r = Reconstructor::new(scene.clone());
+    let first = r.solve(&before, &Options::default()).unwrap();
+    assert!(
+        first.converged && first.iterations > 0,
+        "{:?}",
+        first.warnings
+    );
+    // The same readings at a later time: the answer is kept, not solved again.
+    let mut later = before.clone();
+    later.t += 1.0 / 60.0;
+    let repeated = r.solve(&later, &Options::default()).unwrap();
+    assert_eq!(repeated.iterations, 0);
+    assert_eq!(repeated.vertices, first.vertices);
+    assert_eq!(repeated.members, first.members);
+    assert_eq!(repeated.residuals, first.residuals);
+    // Other options, a reading gone missing (its last state kept, at a weak weight) or a
+    // changed reading are solved.
+    let other = r.solve(&later, &tight()).unwrap();
+    assert!(other.iterations > 0);
+    let mut missing = before.clone();
+    missing.edges[7] = None;
+    let gone = r.solve(&missing, &tight()).unwrap();
+    assert!(
+        gone.warnings.iter().any(|w| w.contains("gave no reading")),
+        "{:?}",
+        gone.warnings
+    );
+    assert!(gone.iterations > 0);
+    let moved = r.solve(&after, &tight()).unwrap();
+    assert!(moved.iterations > 0);
+    assert!(max_distance(&moved, &first) > 1e-3);
+    // A restored checkpoint brings back what was last solved with it.
+    let checkpoint = r.checkpoint();
+    r.solve(&before, &tight()).unwrap();
+    r.restore(&checkpoint).unwrap();
+    let kept = r.solve(&after, &tight()).unwrap();
+    assert_eq!(kept.iterations, 0);
+    assert_eq!(kept.vertices, moved.vertices);
+    // An answer that did not converge is carried on by the next, identical, frame.
+    let mut r = Reconstructor::new(scene);
+    let short = Options {
+        max_iterations: 2,
+        ..Options::default()
+    };
+    let cut = r.solve(&after, &short).unwrap();
+    assert!(!cut.converged);
+    let carried = r.solve(&after, &short).unwrap();
+    assert!(carried.iterations > 0);
+    assert!(max_distance(&carried, &cut) > 0.0);
+}
