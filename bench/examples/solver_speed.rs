@@ -107,12 +107,7 @@ fn median(mut v: Vec<f64>) -> f64 {
 
 fn main() {
     common::trace_from_env();
-    let names: Vec<String> = std::env::args().skip(1).collect();
-    let names = if names.is_empty() {
-        vec!["wall".to_string()]
-    } else {
-        names
-    };
+    let names = common::names_or_wall();
     let save = std::env::var("SAVE").ok().map(PathBuf::from);
     let reference = std::env::var("REF").ok().map(PathBuf::from);
     let repeat_s: f64 = std::env::var("REPEAT_S")

@@ -45,12 +45,7 @@ fn nudged(frame: &Frame, i: usize) -> Frame {
 
 fn main() {
     common::trace_from_env();
-    let names: Vec<String> = std::env::args().skip(1).collect();
-    let names = if names.is_empty() {
-        vec!["wall".to_string()]
-    } else {
-        names
-    };
+    let names = common::names_or_wall();
     let ks: Vec<usize> = std::env::var("K")
         .unwrap_or_else(|_| "1,10,40,160".into())
         .split(',')

@@ -14,6 +14,17 @@ pub fn scenario(name: &str) -> Scenario {
     Scenario::read(&p).unwrap_or_else(|e| panic!("{name}: {e}"))
 }
 
+/// The scenario names given on the command line, or the wall's alone.
+#[allow(dead_code)]
+pub fn names_or_wall() -> Vec<String> {
+    let names: Vec<String> = std::env::args().skip(1).collect();
+    if names.is_empty() {
+        vec!["wall".to_string()]
+    } else {
+        names
+    }
+}
+
 /// With `RUST_LOG` set, the solvers' tracing on stderr (e.g. `RUST_LOG=meshtwin=trace` for
 /// every Levenberg-Marquardt step); without it, nothing. (`peak_heap` installs its own
 /// subscriber, so not every example calls it.)
