@@ -216,7 +216,14 @@ pub struct Reconstructor {
     /// The inputs and answer of the last solve that converged, returned again for a frame
     /// with the same inputs ([`Reconstructor::solve`]).
     last: Option<LastSolve>,
+    /// This reconstructor's own number, unique in the process: a [`Checkpoint`] gives its
+    /// last answer back only to the reconstructor that took it (another one of a scene with
+    /// the same counts but other vertices or anchors must not return it).
+    id: u64,
 }
+
+/// The next [`Reconstructor::id`].
+static NEXT_RECONSTRUCTOR: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 /// What a converged solve was given and what it returned: a frame that gives the same
 /// sensed states, the same weights (the same readings missing) and the same options has the
@@ -231,13 +238,17 @@ struct LastSolve {
 }
 
 /// What a [`Reconstructor`] carries from one frame to the next: the previous result it
-/// warm-starts from, the stiff rows' multipliers of its last refinement, and each module's
-/// last sensed state (kept for a module whose reading goes missing). Taken by
-/// [`Reconstructor::checkpoint`] and put back by [`Reconstructor::restore`], so that the
-/// same frame can be solved again from the same state (with other options, or for timing)
-/// as the next frame of the stream would be.
+/// warm-starts from, the stiff rows' multipliers of its last refinement, each module's last
+/// sensed state (kept for a module whose reading goes missing), and the inputs and answer of
+/// its last converged solve. Taken by [`Reconstructor::checkpoint`] and put back by
+/// [`Reconstructor::restore`], so that a frame can be solved from the same state (with other
+/// options, or for timing) as the next frame of the stream would be. The frame the
+/// checkpoint was taken after, under the same options, is then not solved again but answered
+/// from that last solve ([`Reconstructor::solve`]): time another frame, or other options.
 #[derive(Clone, Debug)]
 pub struct Checkpoint {
+    /// The [`Reconstructor`] that took it: only that one takes its last answer back.
+    owner: u64,
     previous: Option<(Variant, Vertices, Members)>,
     refine_shift: Option<Vec<f64>>,
     last_sensed: Vec<Option<Sensed>>,
@@ -264,6 +275,7 @@ impl Reconstructor {
             refine_hook: None,
             capture: None,
             last: None,
+            id: NEXT_RECONSTRUCTOR.fetch_add(1, std::sync::atomic::Ordering::Relaxed),
         }
     }
 
@@ -282,6 +294,7 @@ impl Reconstructor {
     /// The state the next frame starts from (see [`Checkpoint`]).
     pub fn checkpoint(&self) -> Checkpoint {
         Checkpoint {
+            owner: self.id,
             previous: self.previous.clone(),
             refine_shift: self.refine_shift.clone(),
             last_sensed: self.last_sensed.clone(),
@@ -291,7 +304,9 @@ impl Reconstructor {
 
     /// Puts back a state taken by [`Reconstructor::checkpoint`]: the next frame starts as it
     /// would have after the solve the checkpoint was taken after. Refused, and nothing
-    /// changed, when the checkpoint belongs to a scene with other vertex or module counts.
+    /// changed, when the checkpoint belongs to a scene with other vertex or module counts. A
+    /// checkpoint taken by another reconstructor is a warm start only: its last answer is not
+    /// returned for a repeated frame here.
     pub fn restore(&mut self, checkpoint: &Checkpoint) -> Result<()> {
         let (nv, ne) = (self.scene.vertices.len(), self.scene.edge_count());
         let fits = checkpoint.last_sensed.len() == ne
@@ -310,7 +325,11 @@ impl Reconstructor {
         self.previous = checkpoint.previous.clone();
         self.refine_shift = checkpoint.refine_shift.clone();
         self.last_sensed = checkpoint.last_sensed.clone();
-        self.last = checkpoint.last.clone();
+        self.last = if checkpoint.owner == self.id {
+            checkpoint.last.clone()
+        } else {
+            None
+        };
         Ok(())
     }
 
@@ -728,7 +747,13 @@ impl Reconstructor {
             ..Default::default()
         };
         for (v, x) in vertices.iter().enumerate() {
-            prob.add_particle(*x, self.scene.is_anchor(v));
+            // An anchor stays where the scene puts it, whatever geometry the solve starts
+            // from (a warm start from elsewhere, a checkpoint of a moved scene).
+            if self.scene.is_anchor(v) {
+                prob.add_particle(self.scene.vertices[v], true);
+            } else {
+                prob.add_particle(*x, false);
+            }
         }
         // Vertices without faces have no normal; seed the others from the start geometry so
         // the first refresh can keep them where a face degenerates.

@@ -377,8 +377,9 @@ fn a_repeated_frame_returns_the_last_converged_answer_and_a_changed_one_is_solve
     assert_eq!(repeated.residuals, first.residuals);
     // Other options, a reading gone missing (its last state kept, at a weak weight) or a
     // changed reading are solved.
+    // (Each solve converged, so that the next one could have been answered from it.)
     let other = r.solve(&later, &tight()).unwrap();
-    assert!(other.iterations > 0);
+    assert!(other.converged && other.iterations > 0);
     let mut missing = before.clone();
     missing.edges[7] = None;
     let gone = r.solve(&missing, &tight()).unwrap();
@@ -387,17 +388,41 @@ fn a_repeated_frame_returns_the_last_converged_answer_and_a_changed_one_is_solve
         "{:?}",
         gone.warnings
     );
-    assert!(gone.iterations > 0);
+    assert!(gone.converged && gone.iterations > 0);
     let moved = r.solve(&after, &tight()).unwrap();
-    assert!(moved.iterations > 0);
+    assert!(moved.converged && moved.iterations > 0);
     assert!(max_distance(&moved, &first) > 1e-3);
+    // A warm start from a geometry given from outside, or a reset, forgets the last answer.
+    r.warm_start_from(&moved, Variant::Full);
+    assert!(r.solve(&after, &tight()).unwrap().iterations > 0);
+    r.reset();
+    assert!(r.solve(&after, &tight()).unwrap().iterations > 0);
+    // Exporting the refinement problem solves nothing it could keep, and keeps what it had.
+    r.refinement_problem(&after, &tight()).unwrap();
+    assert_eq!(r.solve(&after, &tight()).unwrap().iterations, 0);
     // A restored checkpoint brings back what was last solved with it.
     let checkpoint = r.checkpoint();
     r.solve(&before, &tight()).unwrap();
     r.restore(&checkpoint).unwrap();
     let kept = r.solve(&after, &tight()).unwrap();
     assert_eq!(kept.iterations, 0);
-    assert_eq!(kept.vertices, moved.vertices);
+    assert_eq!(kept.vertices, r.solve(&after, &tight()).unwrap().vertices);
+    // Another reconstructor, of a scene with the same counts moved by half a metre, takes the
+    // checkpoint as a warm start only: it solves its own scene.
+    let mut shifted = scene.clone();
+    for v in &mut shifted.vertices {
+        v[2] += 0.5;
+    }
+    let mut elsewhere = Reconstructor::new(shifted.clone());
+    elsewhere.restore(&checkpoint).unwrap();
+    let own = elsewhere.solve(&after, &tight()).unwrap();
+    assert!(own.converged && own.iterations > 0);
+    let fresh = Reconstructor::new(shifted).solve(&after, &tight()).unwrap();
+    assert!(
+        max_distance(&own, &fresh) < 1e-4,
+        "{}",
+        max_distance(&own, &fresh)
+    );
     // An answer that did not converge is carried on by the next, identical, frame.
     let mut r = Reconstructor::new(scene);
     let short = Options {

@@ -204,7 +204,10 @@ fn augmented_lagrangian(
         }
         // Done when the multipliers have stopped moving and the round's problem is solved to
         // the tolerance asked for: by a round asked for it, or by a looser round whose last
-        // step was already below it (a frame that starts at its own answer).
+        // step was already below it (a frame that starts at its own answer). For the
+        // baseline the round's step is its certificate; for the fast solver it is its last
+        // step, and being done only ends the rounds: the physical problem's solve after them
+        // certifies.
         let solved = inner_tolerance <= limits.tolerance || o.step < limits.tolerance;
         let done = o.converged && solved && moved < limits.tolerance;
         tracing::trace!(
