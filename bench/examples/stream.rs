@@ -33,13 +33,17 @@ fn percentile(v: &[f64], q: f64) -> f64 {
     v[((v.len() - 1) as f64 * q).round() as usize]
 }
 
-/// A frame with its first reading moved by `i` picometres: the same readings, to the solver
-/// a new frame (each repeat nudged by another amount, so that none repeats the last).
+/// A frame with its first band reading moved by `i` picometres: the same readings, to the
+/// solver a new frame (each repeat nudged by another amount, so that none repeats the last).
 fn nudged(frame: &Frame, i: usize) -> Frame {
     let mut f = frame.clone();
-    if let Some(Some(meshtwin::Reading::Bands { outer, .. })) = f.edges.first_mut() {
-        outer[0] += 1e-12 * i as f64;
-    }
+    let first = f.edges.iter_mut().find_map(|r| match r {
+        Some(meshtwin::Reading::Bands { outer, .. }) => Some(outer),
+        _ => None,
+    });
+    let outer = first.expect("a frame with a band reading to nudge");
+    outer[0] += 1e-12 * i as f64;
+    assert_ne!(f.edges, frame.edges, "the nudge changed the frame");
     f
 }
 
