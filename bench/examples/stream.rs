@@ -16,7 +16,8 @@
 //! `Reconstructor::solve`), the per-frame wall time (median, 90th percentile, largest) and
 //! iterations, and the last frame's error. `RESOLVE=1` also solves the repeated frames (their
 //! first reading nudged by picometres), to show what the reuse saves; `VERBOSE=1` prints each
-//! solved frame (how many of its readings changed, iterations, ms) on stderr, with how far its vertices moved from the last answer.
+//! solved frame (how many of its readings changed, iterations, ms) on stderr, with how far its vertices moved from the last answer. `EXACT=1` streams the
+//! set extensions themselves instead of the ladders' cells (every frame changes a little).
 
 mod common;
 
@@ -58,6 +59,7 @@ fn main() {
         .collect();
     let resolve = std::env::var("RESOLVE").is_ok_and(|v| v == "1");
     let verbose = std::env::var("VERBOSE").is_ok_and(|v| v == "1");
+    let exact = std::env::var("EXACT").is_ok_and(|v| v == "1");
     let dir = std::env::temp_dir().join("meshtwin-speed-cache");
     println!(
         "| scenario | modules | frames K | repeated frames | solve | ms a frame: median / p90 / max | iterations a frame: mean / max | not converged | all K frames ms | last frame RMS / max mm |"
@@ -75,7 +77,7 @@ fn main() {
         let frame_at = |amount: f64, t: f64| {
             let settings = settings_for_shape(&ts, &sc.target(amount)).expect("band settings");
             let readings = read_sensors(&settings, &LadderNoise::default(), 7).expect("readings");
-            frame_of(&readings, false, t)
+            frame_of(&readings, exact, t)
         };
         let options = Options {
             variant: Variant::Full,
@@ -89,7 +91,12 @@ fn main() {
                 })
                 .collect();
             assert_eq!(
-                frames[k].edges, gt.state.quantised.edges,
+                &frames[k].edges,
+                if exact {
+                    &gt.state.exact.edges
+                } else {
+                    &gt.state.quantised.edges
+                },
                 "the last frame is the ground truth's"
             );
             let repeated = (1..=k)
