@@ -17,7 +17,10 @@
 //! iterations, and the last frame's error. `RESOLVE=1` also solves the repeated frames (their
 //! first reading nudged by picometres), to show what the reuse saves; `VERBOSE=1` prints each
 //! solved frame (how many of its readings changed, iterations, ms) on stderr, with how far its vertices moved from the last answer. `EXACT=1` streams the
-//! set extensions themselves instead of the ladders' cells (every frame changes a little).
+//! set extensions themselves instead of the ladders' cells (every frame changes a little);
+//! `BOUNDARY=1` gives each band, from the frame its reading changed on, the boundary between
+//! its old and new cells instead of the new cell's centre (what a stream knows of a band that
+//! one frame does not).
 
 mod common;
 
@@ -48,6 +51,47 @@ fn nudged(frame: &Frame, i: usize) -> Frame {
     f
 }
 
+/// Each band's reading from the frame it changed on: the boundary between its old and new
+/// cells (where the band was when it changed, to within one frame's travel), kept until it
+/// changes again; a band that has not changed keeps its cell's centre. A measurement of what
+/// a stream knows that one frame does not, not an estimator: it ignores the travel since the
+/// change.
+fn boundary(frames: &[Frame]) -> Vec<Frame> {
+    let vals = |f: &Frame| -> Vec<Option<[f64; 4]>> {
+        f.edges
+            .iter()
+            .map(|r| match r {
+                Some(meshtwin::Reading::Bands {
+                    outer,
+                    inner: Some(inner),
+                }) => Some([outer[0], outer[1], inner[0], inner[1]]),
+                _ => None,
+            })
+            .collect()
+    };
+    let mut est = vals(&frames[0]);
+    let mut out = vec![frames[0].clone()];
+    for i in 1..frames.len() {
+        let (prev, now) = (vals(&frames[i - 1]), vals(&frames[i]));
+        let mut f = frames[i].clone();
+        for e in 0..f.edges.len() {
+            if let (Some(p), Some(n), Some(x)) = (prev[e], now[e], est[e].as_mut()) {
+                for b in 0..4 {
+                    if p[b] != n[b] {
+                        x[b] = 0.5 * (p[b] + n[b]);
+                    }
+                }
+                f.edges[e] = Some(meshtwin::Reading::Bands {
+                    outer: [x[0], x[1]],
+                    inner: Some([x[2], x[3]]),
+                });
+            }
+        }
+        out.push(f);
+    }
+    out
+}
+
 fn main() {
     common::trace_from_env();
     let names = common::names_or_wall();
@@ -60,6 +104,7 @@ fn main() {
     let resolve = std::env::var("RESOLVE").is_ok_and(|v| v == "1");
     let verbose = std::env::var("VERBOSE").is_ok_and(|v| v == "1");
     let exact = std::env::var("EXACT").is_ok_and(|v| v == "1");
+    let at_boundary = std::env::var("BOUNDARY").is_ok_and(|v| v == "1");
     let dir = std::env::temp_dir().join("meshtwin-speed-cache");
     println!(
         "| scenario | modules | frames K | repeated frames | solve | ms a frame: median / p90 / max | iterations a frame: mean / max | not converged | all K frames ms | last frame RMS / max mm |"
@@ -99,6 +144,40 @@ fn main() {
                 },
                 "the last frame is the ground truth's"
             );
+            let frames = if at_boundary {
+                let b = boundary(&frames);
+                // How far each band's last reading is from its set extension, both ways.
+                let rms = |f: &Frame| {
+                    let (mut sum, mut n) = (0.0, 0usize);
+                    for (r, x) in f.edges.iter().zip(&gt.state.exact.edges) {
+                        if let (
+                            Some(meshtwin::Reading::Bands {
+                                outer,
+                                inner: Some(inner),
+                            }),
+                            Some(meshtwin::Reading::Bands {
+                                outer: xo,
+                                inner: Some(xi),
+                            }),
+                        ) = (r, x)
+                        {
+                            for (a, e) in outer.iter().chain(inner).zip(xo.iter().chain(xi)) {
+                                sum += (a - e).powi(2);
+                                n += 1;
+                            }
+                        }
+                    }
+                    (sum / n.max(1) as f64).sqrt() * 1e3
+                };
+                eprintln!(
+                    "{name} K={k}: last frame's band readings {:.3} mm RMS from the set extensions (cell centres), {:.3} mm (boundaries where changed)",
+                    rms(&frames[k]),
+                    rms(&b[k])
+                );
+                b
+            } else {
+                frames
+            };
             let repeated = (1..=k)
                 .filter(|&i| frames[i].edges == frames[i - 1].edges)
                 .count();
