@@ -51,28 +51,31 @@ fn nudged(frame: &Frame, i: usize) -> Frame {
     f
 }
 
+/// Each module's four band readings (outer a, outer b, inner a, inner b), `None` where it has
+/// no reading with inner bands.
+fn band_values(f: &Frame) -> Vec<Option<[f64; 4]>> {
+    f.edges
+        .iter()
+        .map(|r| match r {
+            Some(meshtwin::Reading::Bands {
+                outer,
+                inner: Some(inner),
+            }) => Some([outer[0], outer[1], inner[0], inner[1]]),
+            _ => None,
+        })
+        .collect()
+}
+
 /// Each band's reading from the frame it changed on: the boundary between its old and new
 /// cells (where the band was when it changed, to within one frame's travel), kept until it
 /// changes again; a band that has not changed keeps its cell's centre. A measurement of what
 /// a stream knows that one frame does not, not an estimator: it ignores the travel since the
 /// change.
 fn boundary(frames: &[Frame]) -> Vec<Frame> {
-    let vals = |f: &Frame| -> Vec<Option<[f64; 4]>> {
-        f.edges
-            .iter()
-            .map(|r| match r {
-                Some(meshtwin::Reading::Bands {
-                    outer,
-                    inner: Some(inner),
-                }) => Some([outer[0], outer[1], inner[0], inner[1]]),
-                _ => None,
-            })
-            .collect()
-    };
-    let mut est = vals(&frames[0]);
+    let mut est = band_values(&frames[0]);
     let mut out = vec![frames[0].clone()];
     for i in 1..frames.len() {
-        let (prev, now) = (vals(&frames[i - 1]), vals(&frames[i]));
+        let (prev, now) = (band_values(&frames[i - 1]), band_values(&frames[i]));
         let mut f = frames[i].clone();
         for e in 0..f.edges.len() {
             if let (Some(p), Some(n), Some(x)) = (prev[e], now[e], est[e].as_mut()) {
@@ -147,21 +150,12 @@ fn main() {
             let frames = if at_boundary {
                 let b = boundary(&frames);
                 // How far each band's last reading is from its set extension, both ways.
+                let set = band_values(&gt.state.exact);
                 let rms = |f: &Frame| {
                     let (mut sum, mut n) = (0.0, 0usize);
-                    for (r, x) in f.edges.iter().zip(&gt.state.exact.edges) {
-                        if let (
-                            Some(meshtwin::Reading::Bands {
-                                outer,
-                                inner: Some(inner),
-                            }),
-                            Some(meshtwin::Reading::Bands {
-                                outer: xo,
-                                inner: Some(xi),
-                            }),
-                        ) = (r, x)
-                        {
-                            for (a, e) in outer.iter().chain(inner).zip(xo.iter().chain(xi)) {
+                    for (r, x) in band_values(f).iter().zip(&set) {
+                        if let (Some(r), Some(x)) = (r, x) {
+                            for (a, e) in r.iter().zip(x) {
                                 sum += (a - e).powi(2);
                                 n += 1;
                             }
@@ -189,7 +183,7 @@ fn main() {
                 let first = r.solve(&frames[0], &options).expect("first frame");
                 assert!(first.converged, "{name}: the 95 % frame did not converge");
                 let (mut ms, mut its, mut unconverged) = (Vec::new(), Vec::new(), 0);
-                let mut last = Some(first);
+                let mut last = first;
                 let all = Instant::now();
                 for i in 1..=k {
                     let frame = if solve_all && frames[i].edges == frames[i - 1].edges {
@@ -204,15 +198,12 @@ fn main() {
                         let changed = (0..frame.edges.len())
                             .filter(|&e| frames[i].edges[e] != frames[i - 1].edges[e])
                             .count();
-                        let moved = last.as_ref().map_or(0.0, |p: &meshtwin::Geometry| {
-                            p.vertices
-                                .iter()
-                                .zip(&g.vertices)
-                                .map(|(a, b)| {
-                                    (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>().sqrt()
-                                })
-                                .fold(0.0, f64::max)
-                        });
+                        let moved = last
+                            .vertices
+                            .iter()
+                            .zip(&g.vertices)
+                            .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>().sqrt())
+                            .fold(0.0, f64::max);
                         eprintln!(
                             "{name} K={k} frame {i}: {changed} readings changed, {} iterations, {:.2} ms, vertices moved up to {:.2} mm",
                             g.iterations,
@@ -222,10 +213,10 @@ fn main() {
                     }
                     its.push(g.iterations as f64);
                     unconverged += usize::from(!g.converged);
-                    last = Some(g);
+                    last = g;
                 }
                 let total = all.elapsed().as_secs_f64() * 1e3;
-                let g = last.expect("k > 0");
+                let g = last;
                 let (rms, max) = vertex_error(&sc, &g.vertices, &gt.state.vertices);
                 println!(
                     "| {name} | {} | {k} | {repeated} | {} | {:.2} / {:.2} / {:.2} | {:.1} / {} | {unconverged} | {total:.1} | {:.2} / {:.2} |",
