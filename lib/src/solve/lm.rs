@@ -9,6 +9,7 @@
 
 use super::eval::Problem;
 use super::normal::NormalEquations;
+use super::secant::Secant;
 use super::{Limits, Outcome, max_block_norm};
 
 /// Chord corrections tried after each step.
@@ -41,12 +42,17 @@ const REGROW_HOLD: u32 = 1;
 /// [`RADIUS_SHRINK`] of its length): the model is poor at that length.
 const RHO_POOR: f64 = 0.25;
 
+/// Runs Levenberg-Marquardt on `p` from its current point. `certify`: end with the
+/// certificate (else at the first accepted step below the tolerance). `secant`: correct each
+/// step with secant corrections instead of plain chord corrections.
 pub(crate) fn solve(
     p: &mut Problem,
     normal: &mut NormalEquations,
     limits: Limits,
     certify: bool,
+    secant: bool,
 ) -> Outcome {
+    let mut secant = secant.then(Secant::default);
     let mut lambda = 1e-6;
     let mut nu = 2.0;
     let mut iterations = 0;
@@ -150,9 +156,18 @@ pub(crate) fn solve(
         // valley of near-inextensible members leaves length errors of second order; one
         // back-substitution per correction pulls them back, the way a second-order
         // correction does in trust-region methods.
+        // Secant corrections also learn the curvature the matrix lacks along the moves they
+        // make (`secant.rs`).
+        if let Some(secant) = secant.as_mut() {
+            secant.start(&step, scale, &normal.gradient);
+        }
         for _ in 0..CORRECTIONS {
             normal.gradient_into(p, &mut gradient);
-            let Some(c) = normal.resolve(&gradient) else {
+            let c = match secant.as_mut() {
+                Some(secant) => secant.next(&gradient, |q| normal.resolve(q)),
+                None => normal.resolve(&gradient),
+            };
+            let Some(c) = c else {
                 break;
             };
             before.copy_from_slice(&p.x);

@@ -23,6 +23,7 @@ mod factor;
 mod frames;
 mod lm;
 mod normal;
+mod secant;
 mod softest;
 
 use std::time::Instant;
@@ -124,6 +125,16 @@ const SLOW_ROUND: f64 = 0.5;
 /// 2 mm readings unconverged in 200.
 const FAST_ROUNDS: usize = 2;
 
+/// [`FAST_ROUNDS`] for a solve that starts from the last frame's multipliers
+/// ([`Problem::warm_shift`]): they are the forces of a nearby answer, so the one round that
+/// moves them to this frame's readings leaves the physical solve as close as two did. Over the
+/// stream of `bench/examples/stream.rs` (K = 1, 10, 40, 160 frames on the six bench scenes)
+/// 8 to 22 % fewer iterations in all, the same answers; the cylinder's single warm jump one
+/// more (43 to 44), the 1 104-module net's 16 to 13 (`docs/bench.md`, "Warm frames: one
+/// round, secant corrections").
+/// None (straight to the physical problem) was worse on the alcove, shelves and cylinder.
+const FAST_WARM_ROUNDS: usize = 1;
+
 /// Runs the solver with the stiff rows (weight above their cap) handled by the method of
 /// multipliers: each stiff row of weight `w` is minimised with the weight
 /// `c~ = w c / (w + c)` (c its cap) and its residual shifted by `f / c`, and after each inner
@@ -148,6 +159,13 @@ fn augmented_lagrangian(
     normal: &mut NormalEquations,
     limits: Limits,
 ) -> Outcome {
+    // The physical problem of a warm frame (one that starts from the last frame's
+    // multipliers) starts near its minimum: there the fast solver's steps take secant
+    // corrections (`secant.rs`). Elsewhere they cost more than they save or lose the way:
+    // in every solve, the cylinder's cold 95 % frame no longer converged in 200 iterations;
+    // in the warm multiplier round too, its exact readings' warm jump slid to its twisted
+    // branch (`docs/bench.md`, "Warm frames: one round, secant corrections").
+    let warm = p.warm_shift.len() == p.rows() && p.warm_shift.iter().all(|s| s.is_finite());
     // `certify`: whether the fast solver's result must carry its certificate (an undamped
     // step below the tolerance at the returned point). A multiplier round's result only
     // feeds the next round, and the fast solver always ends with the physical problem, whose
@@ -156,7 +174,7 @@ fn augmented_lagrangian(
     let inner =
         |p: &mut Problem, normal: &mut NormalEquations, limits: Limits, certify: bool| match solver
         {
-            Solver::Fast => lm::solve(p, normal, limits, certify),
+            Solver::Fast => lm::solve(p, normal, limits, certify, warm && certify),
             Solver::Dr => dr::solve(p, normal, limits),
         };
     let stiff: Vec<usize> = (0..p.rows())
@@ -166,7 +184,6 @@ fn augmented_lagrangian(
         return inner(p, normal, limits, true);
     }
     let mut force = vec![0.0; stiff.len()];
-    let warm = p.warm_shift.len() == p.rows() && p.warm_shift.iter().all(|s| s.is_finite());
     for &k in &stiff {
         let (w, c) = (p.row_true_weight[k], p.row_cap[k]);
         p.row_weight[k] = w * c / (w + c);
@@ -179,6 +196,7 @@ fn augmented_lagrangian(
     // tolerance asked for.
     let mut moved = 1e-3f64;
     let mut last_moved = f64::INFINITY;
+    let max_rounds = if warm { FAST_WARM_ROUNDS } else { FAST_ROUNDS };
     for round in 0..MAX_OUTER {
         let budget = limits.max_iterations.saturating_sub(iterations).max(1);
         let inner_tolerance = (0.1 * moved).max(limits.tolerance);
@@ -229,7 +247,7 @@ fn augmented_lagrangian(
             break;
         }
         if solver == Solver::Fast
-            && (round + 1 >= FAST_ROUNDS || (round > 0 && moved > SLOW_ROUND * last_moved))
+            && (round + 1 >= max_rounds || (round > 0 && moved > SLOW_ROUND * last_moved))
         {
             break;
         }
