@@ -129,7 +129,7 @@ const FAST_ROUNDS: usize = 2;
 /// ([`Problem::warm_shift`]): they are the forces of a nearby answer, so the one round that
 /// moves them to this frame's readings leaves the physical solve as close as two did. Over the
 /// stream of `bench/examples/stream.rs` (K = 1, 10, 40, 160 frames on the six bench scenes)
-/// 8 to 22 % fewer iterations in all, the same answers; the cylinder's single warm jump one
+/// 4 to 12 % fewer iterations in all, the same answers; the cylinder's single warm jump one
 /// more (43 to 44), the 1 104-module net's 16 to 13 (`docs/bench.md`, "Warm frames: one
 /// round, secant corrections").
 /// None (straight to the physical problem) was worse on the alcove, shelves and cylinder.

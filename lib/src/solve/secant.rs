@@ -7,11 +7,17 @@
 //! geometrically and the solve crawls along a valley (`docs/bench.md`, "Where a warm frame of
 //! 10 224 modules goes"). Each move and the change of the gradient over it is a secant pair
 //! `(s, y)` of the true energy; the limited-memory BFGS inverse built on them, with `M^-1` as
-//! its start (Nocedal and Wright, *Numerical Optimization*, 2nd ed., algorithm 7.4), meets
-//! `H y = s` along every pair and is `M^-1` away from them. The pairs of one step only are
+//! its start (Nocedal and Wright, *Numerical Optimization*, 2nd ed., algorithm 7.4), meets the
+//! newest pair's secant equation `H y = s` and is `M^-1` on what is conjugate to the pairs'
+//! moves. The pairs of one step only are
 //! kept: the next step's matrix is assembled anew. Written here rather than taken from a
 //! crate: the two-loop recursion is a dozen lines over the solver's own factorisation, which
 //! the optimisation crates' L-BFGS (their own line searches and start matrices) do not take.
+
+/// Smallest curvature `y . s` of a recorded pair, relative to `|y| |s|`: a pair nearly
+/// orthogonal (or of round-off size) would give `1 / (y . s)` without bound, and a move
+/// without bound.
+const MIN_CURVATURE: f64 = 1e-10;
 
 /// One secant pair and its `1 / (y . s)`.
 struct Pair {
@@ -45,10 +51,11 @@ impl Secant {
     }
 
     /// The next move from the point the last move reached, whose gradient is `gradient`:
-    /// records the last move's pair (when its curvature `y . s` is positive, as BFGS needs),
-    /// and returns `-H gradient`, where `resolve(q)` gives `-M^-1 q`. `None` when `resolve`
-    /// fails. The returned move is taken as the last one; a caller that rejects it ends the
-    /// corrections.
+    /// records the last move's pair (when its curvature `y . s` is positive, as BFGS needs,
+    /// and not lost in round-off: above [`MIN_CURVATURE`] of `|y| |s|`), and returns
+    /// `-H gradient`, where `resolve(q)` gives `-M^-1 q`. `None` when `resolve` fails or the
+    /// move is not finite. The returned move is taken as the last one; a caller that rejects
+    /// it ends the corrections.
     pub(crate) fn next(
         &mut self,
         gradient: &[f64],
@@ -60,7 +67,8 @@ impl Secant {
             .map(|(g, g0)| g - g0)
             .collect();
         let sy = dot(&y, &self.last_move);
-        if sy > 0.0 && sy.is_finite() {
+        let scale = dot(&y, &y).sqrt() * dot(&self.last_move, &self.last_move).sqrt();
+        if sy > MIN_CURVATURE * scale && (1.0 / sy).is_finite() {
             self.pairs.push(Pair {
                 s: std::mem::take(&mut self.last_move),
                 y,
@@ -82,6 +90,9 @@ impl Secant {
             m.iter_mut()
                 .zip(&pair.s)
                 .for_each(|(m, s)| *m -= (a - beta) * s);
+        }
+        if !m.iter().all(|v| v.is_finite()) {
+            return None;
         }
         self.last_move.clear();
         self.last_move.extend_from_slice(&m);
@@ -137,10 +148,95 @@ mod tests {
         }
     }
 
+    /// The dense BFGS inverse update `H+ = (I - rho s y^T) H (I - rho y s^T) + rho s s^T`,
+    /// row-major `n x n`.
+    fn bfgs_update(h: &[f64], s: &[f64], y: &[f64], n: usize) -> Vec<f64> {
+        let rho = 1.0 / dot(s, y);
+        let v = |i: usize, j: usize| f64::from(u8::from(i == j)) - rho * y[i] * s[j];
+        let mut hv = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                hv[i * n + j] = (0..n).map(|k| h[i * n + k] * v(k, j)).sum();
+            }
+        }
+        let mut out = vec![0.0; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                out[i * n + j] =
+                    (0..n).map(|k| v(k, i) * hv[k * n + j]).sum::<f64>() + rho * s[i] * s[j];
+            }
+        }
+        out
+    }
+
+    #[test]
+    fn two_pairs_give_the_dense_bfgs_inverse() {
+        // A start matrix proportional to nothing, two moves with positive curvature, and a
+        // gradient along none of them.
+        let m = [2.0, 5.0, 0.5, 3.0];
+        let n = m.len();
+        let s1 = [0.3, -0.1, 0.2, 0.05];
+        let g0 = [0.4, 0.1, -0.3, 0.2];
+        let g1 = [0.7, -0.2, 0.1, 0.3];
+        let g2 = [-0.2, 0.6, 0.4, -0.5];
+        let mut secant = Secant::default();
+        secant.start(&s1, 1.0, &g0);
+        // The first call records (s1, g1 - g0) and returns the second move s2; the second
+        // records (s2, g2 - g1) and returns -H2 g2.
+        let s2 = secant.next(&g1, diagonal(&m)).expect("a move");
+        let d = secant.next(&g2, diagonal(&m)).expect("a move");
+        let y1: Vec<f64> = (0..n).map(|i| g1[i] - g0[i]).collect();
+        let y2: Vec<f64> = (0..n).map(|i| g2[i] - g1[i]).collect();
+        assert!(
+            dot(&s1, &y1) > 0.0 && dot(&s2, &y2) > 0.0,
+            "both pairs recorded"
+        );
+        let mut h = vec![0.0; n * n];
+        for i in 0..n {
+            h[i * n + i] = 1.0 / m[i];
+        }
+        let h1 = bfgs_update(&h, &s1, &y1, n);
+        // The second move is -H1 g1.
+        for i in 0..n {
+            let want = -(0..n).map(|k| h1[i * n + k] * g1[k]).sum::<f64>();
+            assert!(
+                (s2[i] - want).abs() < 1e-12,
+                "second move {s2:?}, component {i}"
+            );
+        }
+        let h2 = bfgs_update(&h1, &s2, &y2, n);
+        for i in 0..n {
+            let want = -(0..n).map(|k| h2[i * n + k] * g2[k]).sum::<f64>();
+            assert!(
+                (d[i] - want).abs() < 1e-12,
+                "third move {d:?}, component {i}"
+            );
+        }
+    }
+
+    #[test]
+    fn a_pair_without_curvature_is_not_recorded_and_nothing_unbounded_comes_out() {
+        let m = [1.0, 1.0];
+        let mut secant = Secant::default();
+        // y . s of round-off size against |y| |s|: the move is the start matrix's.
+        secant.start(&[1.0, 0.0], 1.0, &[0.0, 0.0]);
+        let d = secant.next(&[1e-300, 1.0], diagonal(&m)).expect("a move");
+        assert_eq!(d, vec![-1e-300, -1.0]);
+        // A start matrix that gives a non-finite move: no move.
+        let mut secant = Secant::default();
+        secant.start(&[1.0, 0.0], 1.0, &[0.0, 0.0]);
+        assert!(
+            secant
+                .next(&[0.0, 1.0], |_| Some(vec![f64::NAN, 0.0]))
+                .is_none()
+        );
+    }
+
     #[test]
     fn on_a_quadratic_the_corrections_converge_faster_than_the_start_matrix_alone() {
         // 1/2 x.A x with A diagonal and M = 4 A: plain corrections shrink the error by 3/4
-        // each; with the pairs the second correction is exact (the pairs span the error).
+        // each; with the step's pair the first correction is exact (the error lies along
+        // the step).
         let a = [1.0, 3.0];
         let m = [4.0, 12.0];
         let grad = |x: &[f64]| vec![a[0] * x[0], a[1] * x[1]];
