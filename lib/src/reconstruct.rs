@@ -434,8 +434,10 @@ impl Reconstructor {
                 frame.edges.len()
             ));
         }
-        if self.refine_hook.is_none()
-            && self.capture.is_none()
+        // Plain reconstruction only: the inverse solve's hook and the exporter's capture change
+        // what a solve does, so they neither reuse an answer nor leave one.
+        let reusable = self.refine_hook.is_none() && self.capture.is_none();
+        if reusable
             && let Some(last) = &self.last
             && last.options == *options
             && last.sensed == sensed
@@ -616,7 +618,7 @@ impl Reconstructor {
             terms,
             warnings,
         };
-        if geometry.converged && self.refine_hook.is_none() && self.capture.is_none() {
+        if geometry.converged && reusable {
             self.last = Some(LastSolve {
                 sensed,
                 weight,
