@@ -195,23 +195,20 @@ mod tests {
         for i in 0..n {
             h[i * n + i] = 1.0 / m[i];
         }
+        // Each move is -H g with the inverse updated by the pairs before it.
+        let assert_move = |h: &[f64], g: &[f64], got: &[f64], which: &str| {
+            for i in 0..n {
+                let want = -(0..n).map(|k| h[i * n + k] * g[k]).sum::<f64>();
+                assert!(
+                    (got[i] - want).abs() < 1e-12,
+                    "{which} move {got:?}, component {i}"
+                );
+            }
+        };
         let h1 = bfgs_update(&h, &s1, &y1, n);
-        // The second move is -H1 g1.
-        for i in 0..n {
-            let want = -(0..n).map(|k| h1[i * n + k] * g1[k]).sum::<f64>();
-            assert!(
-                (s2[i] - want).abs() < 1e-12,
-                "second move {s2:?}, component {i}"
-            );
-        }
+        assert_move(&h1, &g1, &s2, "second");
         let h2 = bfgs_update(&h1, &s2, &y2, n);
-        for i in 0..n {
-            let want = -(0..n).map(|k| h2[i * n + k] * g2[k]).sum::<f64>();
-            assert!(
-                (d[i] - want).abs() < 1e-12,
-                "third move {d:?}, component {i}"
-            );
-        }
+        assert_move(&h2, &g2, &d, "third");
     }
 
     #[test]
