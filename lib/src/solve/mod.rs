@@ -131,8 +131,8 @@ const FAST_ROUNDS: usize = 2;
 /// stream of `bench/examples/stream.rs` (K = 1, 10, 40, 160 frames on the six bench scenes)
 /// 4 to 12 % fewer iterations in all, the same answers; the cylinder's single warm jump one
 /// more (43 to 44), the 1 104-module net's 16 to 13 (`docs/bench.md`, "Warm frames: one
-/// round, secant corrections").
-/// None (straight to the physical problem) was worse on the alcove, shelves and cylinder.
+/// round, secant corrections"). None (straight to the physical problem) was worse on the
+/// alcove, shelves and cylinder.
 const FAST_WARM_ROUNDS: usize = 1;
 
 /// Runs the solver with the stiff rows (weight above their cap) handled by the method of

@@ -8,11 +8,11 @@
 //! 10 224 modules goes"). Each move and the change of the gradient over it is a secant pair
 //! `(s, y)` of the true energy; the limited-memory BFGS inverse built on them, with `M^-1` as
 //! its start (Nocedal and Wright, *Numerical Optimization*, 2nd ed., algorithm 7.4), meets the
-//! newest pair's secant equation `H y = s` and is `M^-1` on what is conjugate to the pairs'
-//! moves. The pairs of one step only are
-//! kept: the next step's matrix is assembled anew. Written here rather than taken from a
-//! crate: the two-loop recursion is a dozen lines over the solver's own factorisation, which
-//! the optimisation crates' L-BFGS (their own line searches and start matrices) do not take.
+//! newest pair's secant equation `H y = s` and carries the older pairs through the BFGS
+//! updates. The pairs of one step only are kept: the next step's matrix is assembled anew.
+//! Written here rather than taken from a crate: the two-loop recursion is a dozen lines over
+//! the solver's own factorisation, which the optimisation crates' L-BFGS (their own line
+//! searches and start matrices) do not take.
 
 /// Smallest curvature `y . s` of a recorded pair, relative to `|y| |s|`: a pair nearly
 /// orthogonal (or of round-off size) would give `1 / (y . s)` without bound, and a move
