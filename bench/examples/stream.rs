@@ -198,12 +198,9 @@ fn main() {
                         let changed = (0..frame.edges.len())
                             .filter(|&e| frames[i].edges[e] != frames[i - 1].edges[e])
                             .count();
-                        let moved = last
-                            .vertices
-                            .iter()
-                            .zip(&g.vertices)
-                            .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f64>().sqrt())
-                            .fold(0.0, f64::max);
+                        // Anchored vertices stay where the scene puts them: the largest
+                        // move is the free vertices'.
+                        let (_, moved) = vertex_error(&sc, &g.vertices, &last.vertices);
                         eprintln!(
                             "{name} K={k} frame {i}: {changed} readings changed, {} iterations, {:.2} ms, vertices moved up to {:.2} mm",
                             g.iterations,
