@@ -135,6 +135,24 @@ const FAST_ROUNDS: usize = 2;
 /// alcove, shelves and cylinder.
 const FAST_WARM_ROUNDS: usize = 1;
 
+/// The first multiplier round's inner tolerance (metres, 0.1 mm) in a cold solve; each later
+/// round runs to a tenth of the multipliers' last move.
+const FIRST_ROUND_TOLERANCE: f64 = 1e-4;
+
+/// [`FIRST_ROUND_TOLERANCE`] for the fast solver's single round of a warm frame (one that
+/// starts from the last frame's multipliers): 1 mm, half a reading's 2 mm cell. The physical
+/// problem that follows solves to the tolerance asked for, with its secant corrections, so
+/// the round need only carry the multipliers near this frame's; at 0.1 mm it walked the
+/// valley of the lengths in steps the physical solve did not need (the wall's warm step: six
+/// of the round's eight iterations for 7.5e-4 of its energy). Measured against 0.1 mm
+/// (`docs/bench.md`, "A warm round to a millimetre"): the bench's warm step wall 12 to 7
+/// iterations, bench 10 to 9, alcove 11 to 10, shelves 42 to 36, cylinder 39 to 29, the
+/// 1 104-module net 13 to 12 (the 10 224-module net 13 to 14), the same answers; a stream's
+/// iterations 2 177 to 1 849 over the six scenes. At 3 mm the bench's step took fewer on the
+/// wall and shelves but a stream more (2 105), at 1 cm the alcove 18; in cold solves 1 mm
+/// left the cylinder unconverged.
+const WARM_ROUND_TOLERANCE: f64 = 1e-3;
+
 /// Runs the solver with the stiff rows (weight above their cap) handled by the method of
 /// multipliers: each stiff row of weight `w` is minimised with the weight
 /// `c~ = w c / (w + c)` (c its cap) and its residual shifted by `f / c`, and after each inner
@@ -192,14 +210,24 @@ fn augmented_lagrangian(
     let mut iterations = 0;
     let mut outcome = None;
     let mut physical_done = false;
-    // Inexact inner solves: each to a tenth of the last multiplier move, never below the
-    // tolerance asked for.
-    let mut moved = 1e-3f64;
+    // Inexact inner solves: the first to its own tolerance, each later one to a tenth of the
+    // last multiplier move; never below the tolerance asked for.
+    let first_tolerance = if warm && solver == Solver::Fast {
+        WARM_ROUND_TOLERANCE
+    } else {
+        FIRST_ROUND_TOLERANCE
+    };
+    let mut moved = f64::INFINITY;
     let mut last_moved = f64::INFINITY;
     let max_rounds = if warm { FAST_WARM_ROUNDS } else { FAST_ROUNDS };
     for round in 0..MAX_OUTER {
         let budget = limits.max_iterations.saturating_sub(iterations).max(1);
-        let inner_tolerance = (0.1 * moved).max(limits.tolerance);
+        let inner_tolerance = if round == 0 {
+            first_tolerance
+        } else {
+            0.1 * moved
+        }
+        .max(limits.tolerance);
         let o = inner(
             p,
             normal,
