@@ -1,5 +1,6 @@
 //! Reconstruction on meshes: flat stays flat, symmetric in gives symmetric out, the band
-//! differential chooses the bistable side, and both solvers reach the same equilibrium.
+//! differential chooses the bistable side, both solvers reach the same equilibrium, and a warm
+//! frame reaches the one a cold solve of its readings reaches.
 //!
 //! Shapes with consistent readings are made by sculpting: an outer-sensor scene with a bend
 //! prior is reconstructed from chosen lengths, and [`meshtwin::measure::measure`] gives the
@@ -315,6 +316,33 @@ fn bulged_wall(scene: &Scene, amount: f64) -> Frame {
     })
     .unwrap();
     measure(scene, &shape).unwrap()
+}
+
+#[test]
+fn a_warm_frame_lands_where_a_cold_solve_of_its_readings_lands() {
+    // A warm frame starts from the last answer and its multipliers, runs its one multiplier
+    // round only to a millimetre and leaves the rest to the physical problem: on a scene its
+    // readings determine (the wall, framed on three sides), it must end where a new
+    // reconstructor ends from the same readings, and sooner.
+    let scene = wall();
+    let (before, after) = (bulged_wall(&scene, 0.9), bulged_wall(&scene, 1.0));
+    let mut r = Reconstructor::new(scene.clone());
+    let first = r.solve(&before, &Options::default()).unwrap();
+    assert!(first.converged, "{:?}", first.warnings);
+    let warm = r.solve(&after, &Options::default()).unwrap();
+    let cold = Reconstructor::new(scene)
+        .solve(&after, &Options::default())
+        .unwrap();
+    assert!(warm.converged, "{:?}", warm.warnings);
+    assert!(cold.converged, "{:?}", cold.warnings);
+    let apart = max_distance(&warm, &cold);
+    assert!(apart < 1e-6, "warm and cold answers {apart} m apart");
+    assert!(
+        warm.iterations < cold.iterations,
+        "warm {} iterations, cold {}",
+        warm.iterations,
+        cold.iterations
+    );
 }
 
 #[test]
