@@ -318,17 +318,24 @@ fn bulged_wall(scene: &Scene, amount: f64) -> Frame {
     measure(scene, &shape).unwrap()
 }
 
+/// The wall, the readings of its bulge at 90 % and 100 %, and a reconstructor that has solved
+/// the 90 % frame (converged), with that answer: the start of a stream.
+fn wall_after_its_first_frame() -> (Scene, Frame, Frame, Reconstructor, Geometry) {
+    let scene = wall();
+    let (before, after) = (bulged_wall(&scene, 0.9), bulged_wall(&scene, 1.0));
+    let mut r = Reconstructor::new(scene.clone());
+    let first = r.solve(&before, &Options::default()).unwrap();
+    assert!(first.converged, "{:?}", first.warnings);
+    (scene, before, after, r, first)
+}
+
 #[test]
 fn a_warm_frame_lands_where_a_cold_solve_of_its_readings_lands() {
     // A warm frame starts from the last answer and its multipliers, runs its one multiplier
     // round only to a millimetre and leaves the rest to the physical problem: on a scene its
     // readings determine (the wall, framed on three sides), it must end where a new
     // reconstructor ends from the same readings, and sooner.
-    let scene = wall();
-    let (before, after) = (bulged_wall(&scene, 0.9), bulged_wall(&scene, 1.0));
-    let mut r = Reconstructor::new(scene.clone());
-    let first = r.solve(&before, &Options::default()).unwrap();
-    assert!(first.converged, "{:?}", first.warnings);
+    let (scene, _, after, mut r, _) = wall_after_its_first_frame();
     let warm = r.solve(&after, &Options::default()).unwrap();
     let cold = Reconstructor::new(scene)
         .solve(&after, &Options::default())
@@ -347,14 +354,10 @@ fn a_warm_frame_lands_where_a_cold_solve_of_its_readings_lands() {
 
 #[test]
 fn a_restored_checkpoint_solves_the_next_frame_as_the_stream_would() {
-    let scene = wall();
-    let (before, after) = (bulged_wall(&scene, 0.9), bulged_wall(&scene, 1.0));
+    let (_, _, after, mut r, _) = wall_after_its_first_frame();
     // The next frame misses a reading: the module's last sensed state is part of the state.
     let mut after_missing = after.clone();
     after_missing.edges[7] = None;
-    let mut r = Reconstructor::new(scene.clone());
-    let first = r.solve(&before, &Options::default()).unwrap();
-    assert!(first.converged, "{:?}", first.warnings);
     let checkpoint = r.checkpoint();
     let streamed = r.solve(&after_missing, &Options::default()).unwrap();
     assert!(streamed.converged, "{:?}", streamed.warnings);
@@ -386,15 +389,8 @@ fn a_restored_checkpoint_solves_the_next_frame_as_the_stream_would() {
 
 #[test]
 fn a_repeated_frame_returns_the_last_converged_answer_and_a_changed_one_is_solved() {
-    let scene = wall();
-    let (before, after) = (bulged_wall(&scene, 0.9), bulged_wall(&scene, 1.0));
-    let mut r = Reconstructor::new(scene.clone());
-    let first = r.solve(&before, &Options::default()).unwrap();
-    assert!(
-        first.converged && first.iterations > 0,
-        "{:?}",
-        first.warnings
-    );
+    let (scene, before, after, mut r, first) = wall_after_its_first_frame();
+    assert!(first.iterations > 0);
     // The same readings at a later time: the answer is kept, not solved again.
     let mut later = before.clone();
     later.t += 1.0 / 60.0;
