@@ -12,8 +12,22 @@ use super::normal::NormalEquations;
 use super::secant::Secant;
 use super::{Limits, Outcome, max_block_norm};
 
-/// Chord corrections tried after each step.
+/// Chord corrections tried after each step (each while the one before was taken).
 const CORRECTIONS: usize = 4;
+
+/// Most corrections after one step: past [`CORRECTIONS`], a correction is followed by another
+/// only while it gained at least [`KEEP_CORRECTING`] of the step's own decrease. On the
+/// 10 224-module net the secant corrections of a warm frame went on gaining a tenth to
+/// three quarters of their step's decrease each, sixteen in a row, while on the 54-module
+/// scenes those past the second gained under a thousandth: the rule spends them where the
+/// valley is long (`docs/bench.md`, "Corrections while they gain"). At 32 the net took as
+/// many iterations as at 16.
+const MAX_CORRECTIONS: usize = 16;
+
+/// The fraction of a step's own decrease a correction past [`CORRECTIONS`] must gain for
+/// another to follow. At 0.05 every scene measured took within two iterations of these, and
+/// the 10 224-module net no less time.
+const KEEP_CORRECTING: f64 = 0.1;
 
 /// Largest damping before the solve gives up on the current point.
 const MAX_LAMBDA: f64 = 1e16;
@@ -161,7 +175,10 @@ pub(crate) fn solve(
         if let Some(secant) = secant.as_mut() {
             secant.start(&step, scale, &normal.gradient);
         }
-        for _ in 0..CORRECTIONS {
+        // The step's own decrease, against which the corrections past the first few are
+        // weighed.
+        let stepped = energy - trial;
+        for k in 1..=MAX_CORRECTIONS {
             normal.gradient_into(p, &mut gradient);
             let c = match secant.as_mut() {
                 Some(secant) => secant.next(&gradient, |q| normal.resolve(q)),
@@ -175,8 +192,12 @@ pub(crate) fn solve(
             p.evaluate(true);
             let e = p.energy();
             if e.is_finite() && e < trial {
+                let gain = trial - e;
                 trial = e;
                 corrected += 1;
+                if !corrects_again(k, gain, stepped) {
+                    break;
+                }
             } else {
                 p.x.copy_from_slice(&before);
                 at_point = false;
@@ -274,6 +295,14 @@ pub(crate) fn solve(
     }
 }
 
+/// Whether the `k`-th correction of a step (from 1), taken with a `gain` in energy, is followed
+/// by another, the step itself having lowered the energy by `stepped`: always among the first
+/// [`CORRECTIONS`], then while it gains [`KEEP_CORRECTING`] of the step (never after a step
+/// that did not lower the energy), up to [`MAX_CORRECTIONS`].
+fn corrects_again(k: usize, gain: f64, stepped: f64) -> bool {
+    k < CORRECTIONS || (k < MAX_CORRECTIONS && stepped > 0.0 && gain >= KEEP_CORRECTING * stepped)
+}
+
 /// The end of a solve that need not carry its certificate (a multiplier round): its last step
 /// was below the tolerance.
 fn uncertified(iterations: usize, step: f64, energy: f64) -> Outcome {
@@ -306,5 +335,29 @@ pub(crate) fn apply(p: &mut Problem, step: &[f64], scale: f64) {
                 p.x[i][c] += scale * step[3 * u + c];
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn corrections_past_the_first_few_go_on_only_while_they_gain() {
+        // The first few follow one another whatever they gain.
+        for k in 1..CORRECTIONS {
+            assert!(corrects_again(k, 0.0, 1.0));
+            assert!(corrects_again(k, 0.0, f64::NAN));
+        }
+        // Then a tenth of the step's decrease is the threshold.
+        assert!(corrects_again(CORRECTIONS, 0.1, 1.0));
+        assert!(!corrects_again(CORRECTIONS, 0.099, 1.0));
+        assert!(corrects_again(MAX_CORRECTIONS - 1, 0.5, 1.0));
+        // Never past the most, nor after a step that raised the energy or whose decrease
+        // is not a number.
+        assert!(!corrects_again(MAX_CORRECTIONS, 0.5, 1.0));
+        assert!(!corrects_again(CORRECTIONS, 2.0, -1.0));
+        assert!(!corrects_again(CORRECTIONS, 2.0, 0.0));
+        assert!(!corrects_again(CORRECTIONS, 2.0, f64::NAN));
     }
 }
