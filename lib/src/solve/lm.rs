@@ -178,7 +178,7 @@ pub(crate) fn solve(
         // The step's own decrease, against which the corrections past the first few are
         // weighed.
         let stepped = energy - trial;
-        for k in 1..=MAX_CORRECTIONS {
+        for _ in 0..MAX_CORRECTIONS {
             normal.gradient_into(p, &mut gradient);
             let c = match secant.as_mut() {
                 Some(secant) => secant.next(&gradient, |q| normal.resolve(q)),
@@ -195,7 +195,7 @@ pub(crate) fn solve(
                 let gain = trial - e;
                 trial = e;
                 corrected += 1;
-                if !corrects_again(k, gain, stepped) {
+                if !corrects_again(corrected, gain, stepped) {
                     break;
                 }
             } else {
