@@ -1,31 +1,147 @@
 //! Atomic output files: write to a temporary file beside the target, then rename (the
 //! `tempfile` crate's named temporary file, as the bench's truth cache does).
 
+use std::fs::{self, OpenOptions};
 use std::io::{BufWriter, Write};
-use std::path::Path;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result};
 
 /// Writes `path` atomically: `write` fills a temporary file in the same directory, which is
 /// flushed, synced and renamed over `path` only when `write` succeeds. On any error the
 /// temporary file is removed and `path` is left as it was.
+///
+/// What `path` names is kept: a symbolic link is followed and the file it points to replaced
+/// (the link stays a link); a path that is not a regular file (`/dev/null`, `/dev/stdout`, a
+/// named pipe) is written in place, since renaming over it would replace the device or pipe
+/// with a file (there is nothing to keep atomic there; a failed write is still an error). A
+/// replaced file keeps its permissions; a new one gets the usual ones (read and write for
+/// all, less the process's umask), not the temporary file's owner-only mode.
 pub fn write_atomic<F>(path: &Path, write: F) -> Result<()>
 where
     F: FnOnce(&mut dyn Write) -> Result<()>,
 {
-    let dir = match path.parent() {
+    stage(path, write)?.commit()
+}
+
+/// One output of [`write_all_atomic`]: its path and what fills it.
+pub type Output<'a> = (&'a Path, Box<dyn FnOnce(&mut dyn Write) -> Result<()> + 'a>);
+
+/// Writes several files as [`write_atomic`] does, all or none: every file is written and
+/// synced to its temporary file before the first is renamed into place, so a failure in any
+/// (an encoder's error, a missing directory, a full disk) leaves every path as it was. Two
+/// outputs naming the same file (also through a link) are refused before anything is written.
+pub fn write_all_atomic(outputs: Vec<Output<'_>>) -> Result<()> {
+    check_distinct(&outputs.iter().map(|(p, _)| *p).collect::<Vec<_>>())?;
+    let staged = outputs
+        .into_iter()
+        .map(|(path, write)| stage(path, write))
+        .collect::<Result<Vec<_>>>()?;
+    for s in staged {
+        s.commit()?;
+    }
+    Ok(())
+}
+
+/// Refuses output paths of which two name the same file (also through a link or by another
+/// spelling, `./a` beside `a`): a command checks this before its work, and
+/// [`write_all_atomic`] again before it writes.
+pub fn check_distinct(paths: &[&Path]) -> Result<()> {
+    let targets = paths
+        .iter()
+        .map(|path| {
+            let target = resolve(path)?;
+            let dir = match target.parent() {
+                Some(p) if !p.as_os_str().is_empty() => p,
+                _ => Path::new("."),
+            };
+            // Compared by the directory's canonical form where it exists.
+            Ok(fs::canonicalize(dir)
+                .map(|d| d.join(target.file_name().unwrap_or_default()))
+                .unwrap_or(target))
+        })
+        .collect::<Result<Vec<_>>>()?;
+    for (i, a) in targets.iter().enumerate() {
+        if let Some(j) = targets[..i].iter().position(|b| b == a) {
+            anyhow::bail!(
+                "{} and {} are the same file: each output needs its own",
+                paths[j].display(),
+                paths[i].display()
+            );
+        }
+    }
+    Ok(())
+}
+
+/// A file written but not yet in place.
+enum Staged {
+    /// A temporary file to be renamed over `target` (what `path` resolves to).
+    Temp {
+        tmp: tempfile::NamedTempFile,
+        target: PathBuf,
+        path: PathBuf,
+    },
+    /// A device or pipe, written in place already.
+    Written,
+}
+
+impl Staged {
+    /// Renames the temporary file into place.
+    fn commit(self) -> Result<()> {
+        match self {
+            Staged::Temp { tmp, target, path } => {
+                tmp.persist(&target).map_err(|e| e.error).with_context(|| {
+                    format!("cannot rename the temporary file over {}", path.display())
+                })?;
+                Ok(())
+            }
+            Staged::Written => Ok(()),
+        }
+    }
+}
+
+/// Writes `path`'s content to a temporary file beside what it resolves to, flushed and synced
+/// (or, for a device or pipe, in place).
+fn stage<F>(path: &Path, write: F) -> Result<Staged>
+where
+    F: FnOnce(&mut dyn Write) -> Result<()>,
+{
+    let target = resolve(path)?;
+    let existing = fs::metadata(&target).ok();
+    if let Some(meta) = &existing {
+        if meta.is_dir() {
+            anyhow::bail!("output path {} is a directory", path.display());
+        }
+        if !meta.is_file() {
+            write_in_place(path, &target, write)?;
+            return Ok(Staged::Written);
+        }
+    }
+    let dir = match target.parent() {
         Some(p) if !p.as_os_str().is_empty() => p,
         _ => Path::new("."),
     };
-    let file_name = path
+    let file_name = target
         .file_name()
         .with_context(|| format!("output path {} has no file name", path.display()))?;
+    let prefix = format!(".{}.", file_name.to_string_lossy());
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(&prefix).suffix(".tmp");
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        // The mode a newly created file asks for; the system takes the umask off it.
+        builder.permissions(fs::Permissions::from_mode(0o666));
+    }
     // Dropped on any error below, the temporary file is removed.
-    let tmp = tempfile::Builder::new()
-        .prefix(&format!(".{}.", file_name.to_string_lossy()))
-        .suffix(".tmp")
+    let tmp = builder
         .tempfile_in(dir)
         .with_context(|| format!("cannot create a temporary file in {}", dir.display()))?;
+    if let Some(meta) = &existing {
+        tmp.as_file()
+            .set_permissions(meta.permissions())
+            .with_context(|| format!("cannot keep the permissions of {}", path.display()))?;
+    }
     let mut out = BufWriter::new(tmp);
     write(&mut out)?;
     // The buffer's last flush is checked here: dropping it would discard a failed write and
@@ -37,9 +153,51 @@ where
     tmp.as_file()
         .sync_all()
         .with_context(|| format!("cannot sync the temporary file for {}", path.display()))?;
-    tmp.persist(path)
-        .map_err(|e| e.error)
-        .with_context(|| format!("cannot rename the temporary file over {}", path.display()))?;
+    Ok(Staged::Temp {
+        tmp,
+        target,
+        path: path.to_path_buf(),
+    })
+}
+
+/// The file `path` stands for: itself, or what its chain of symbolic links ends at (which
+/// need not exist yet; a link to a missing file in a missing directory fails at creation).
+fn resolve(path: &Path) -> Result<PathBuf> {
+    let mut target = path.to_path_buf();
+    // As the system does, give up on a chain of more than 40 links (a loop).
+    for _ in 0..40 {
+        match fs::symlink_metadata(&target) {
+            Ok(meta) if meta.file_type().is_symlink() => {
+                let link = fs::read_link(&target)
+                    .with_context(|| format!("cannot read the link {}", target.display()))?;
+                target = match target.parent() {
+                    Some(dir) if link.is_relative() => dir.join(link),
+                    _ => link,
+                };
+            }
+            _ => return Ok(target),
+        }
+    }
+    anyhow::bail!(
+        "output path {} is a chain of more than 40 symbolic links (a loop?)",
+        path.display()
+    )
+}
+
+/// Writes to a path that is not a regular file (a device or a pipe) directly.
+fn write_in_place<F>(path: &Path, target: &Path, write: F) -> Result<()>
+where
+    F: FnOnce(&mut dyn Write) -> Result<()>,
+{
+    let file = OpenOptions::new()
+        .write(true)
+        .open(target)
+        .with_context(|| format!("cannot open {} for writing", path.display()))?;
+    let mut out = BufWriter::new(file);
+    write(&mut out)?;
+    out.into_inner()
+        .map_err(|e| e.into_error())
+        .with_context(|| format!("cannot write {}", path.display()))?;
     Ok(())
 }
 
@@ -73,5 +231,129 @@ mod tests {
         .unwrap();
         assert_eq!(fs::read(&path).unwrap(), b"new");
         assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_link_stays_a_link_and_its_file_is_replaced() {
+        let dir = tempfile::tempdir().unwrap();
+        let real = dir.path().join("real.json");
+        let link = dir.path().join("link.json");
+        fs::write(&real, b"old").unwrap();
+        std::os::unix::fs::symlink("real.json", &link).unwrap();
+        write_atomic(&link, |w| Ok(w.write_all(b"new")?)).unwrap();
+        assert!(
+            fs::symlink_metadata(&link)
+                .unwrap()
+                .file_type()
+                .is_symlink()
+        );
+        assert_eq!(fs::read(&real).unwrap(), b"new");
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 2);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn permissions_are_kept_or_the_usual_ones() {
+        use std::os::unix::fs::PermissionsExt;
+        let dir = tempfile::tempdir().unwrap();
+        let old = dir.path().join("old.json");
+        fs::write(&old, b"old").unwrap();
+        fs::set_permissions(&old, fs::Permissions::from_mode(0o640)).unwrap();
+        write_atomic(&old, |w| Ok(w.write_all(b"new")?)).unwrap();
+        assert_eq!(
+            fs::metadata(&old).unwrap().permissions().mode() & 0o777,
+            0o640
+        );
+        // A new file gets the mode any new file gets (as `fs::write` makes one, under the same
+        // umask), not the temporary file's owner-only one.
+        let reference = dir.path().join("reference");
+        fs::write(&reference, b"").unwrap();
+        let new = dir.path().join("new.json");
+        write_atomic(&new, |w| Ok(w.write_all(b"new")?)).unwrap();
+        let mode = |p: &Path| fs::metadata(p).unwrap().permissions().mode() & 0o777;
+        assert_eq!(mode(&new), mode(&reference));
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_device_is_written_in_place_not_replaced() {
+        use std::os::unix::fs::FileTypeExt;
+        let dir = tempfile::tempdir().unwrap();
+        let fifo = dir.path().join("pipe");
+        // A named pipe stands for any path that is not a regular file.
+        let status = std::process::Command::new("mkfifo").arg(&fifo).status();
+        if !status.is_ok_and(|s| s.success()) {
+            eprintln!("SKIPPED (not run): mkfifo is not available");
+            return;
+        }
+        let reader = {
+            let fifo = fifo.clone();
+            std::thread::spawn(move || fs::read(&fifo).unwrap())
+        };
+        write_atomic(&fifo, |w| Ok(w.write_all(b"through the pipe")?)).unwrap();
+        assert_eq!(reader.join().unwrap(), b"through the pipe");
+        assert!(fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo());
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn a_directory_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let err = write_atomic(dir.path(), |w| Ok(w.write_all(b"x")?)).unwrap_err();
+        assert!(err.to_string().contains("is a directory"), "{err}");
+    }
+
+    #[test]
+    fn several_outputs_are_written_all_or_none() {
+        let dir = tempfile::tempdir().unwrap();
+        let a = dir.path().join("a.json");
+        let b = dir.path().join("b.json");
+        fs::write(&a, b"old a").unwrap();
+        // The second output's directory is missing: the first is not written either.
+        let missing = dir.path().join("nope").join("c.json");
+        let err = write_all_atomic(vec![
+            (
+                a.as_path(),
+                Box::new(|w: &mut dyn Write| Ok(w.write_all(b"new a")?)),
+            ),
+            (
+                missing.as_path(),
+                Box::new(|w: &mut dyn Write| Ok(w.write_all(b"c")?)),
+            ),
+        ])
+        .unwrap_err();
+        assert!(err.to_string().contains("temporary file"), "{err}");
+        assert_eq!(fs::read(&a).unwrap(), b"old a");
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
+        // The same file twice, by another spelling, is refused before anything is written.
+        let again = dir.path().join(".").join("a.json");
+        let err = write_all_atomic(vec![
+            (
+                a.as_path(),
+                Box::new(|w: &mut dyn Write| Ok(w.write_all(b"1")?)),
+            ),
+            (
+                again.as_path(),
+                Box::new(|w: &mut dyn Write| Ok(w.write_all(b"2")?)),
+            ),
+        ])
+        .unwrap_err();
+        assert!(err.to_string().contains("same file"), "{err}");
+        assert_eq!(fs::read(&a).unwrap(), b"old a");
+        write_all_atomic(vec![
+            (
+                a.as_path(),
+                Box::new(|w: &mut dyn Write| Ok(w.write_all(b"new a")?)),
+            ),
+            (
+                b.as_path(),
+                Box::new(|w: &mut dyn Write| Ok(w.write_all(b"new b")?)),
+            ),
+        ])
+        .unwrap();
+        assert_eq!(fs::read(&a).unwrap(), b"new a");
+        assert_eq!(fs::read(&b).unwrap(), b"new b");
+        assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 2);
     }
 }

@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use meshtwin::inverse::{InverseOptions, MeshFormat, TargetMesh, inverse};
 
-use super::atomic::write_atomic;
+use super::atomic::{Output, check_distinct, write_all_atomic};
 use super::io::read_scene;
 
 /// Arguments of `meshtwin inverse`.
@@ -37,6 +37,9 @@ pub struct InverseArgs {
 
 /// Runs the subcommand.
 pub fn run(args: &InverseArgs) -> Result<()> {
+    let mut paths = vec![args.out.as_path(), args.geometry.as_path()];
+    paths.extend(args.report.as_deref());
+    check_distinct(&paths)?;
     let scene = read_scene(&args.scene)?;
     let name = args.target.to_string_lossy();
     let Some(format) = MeshFormat::from_extension(&name) else {
@@ -49,11 +52,15 @@ pub fn run(args: &InverseArgs) -> Result<()> {
     let result = inverse(&scene, &target, &InverseOptions::default())
         .with_context(|| format!("inverse of {} onto {name}", args.scene.display()))?;
     let r = &result.report;
-    write_atomic(&args.out, |w| Ok(result.frame.write(w)?))?;
-    write_atomic(&args.geometry, |w| Ok(result.geometry.write(w)?))?;
+    // The frame, the geometry and the report are written all or none.
+    let mut outputs: Vec<Output<'_>> = vec![
+        (&args.out, Box::new(|w| Ok(result.frame.write(w)?))),
+        (&args.geometry, Box::new(|w| Ok(result.geometry.write(w)?))),
+    ];
     if let Some(path) = &args.report {
-        write_atomic(path, |w| Ok(r.write(w)?))?;
+        outputs.push((path, Box::new(|w| Ok(r.write(w)?))));
     }
+    write_all_atomic(outputs)?;
     println!(
         "{}: deviation {:.2} mm RMS, {:.2} mm max; {} member sides at limits; {} tight bends; {} anchors off the surface; {:.2} s",
         if r.reached { "reached" } else { "not reached" },
