@@ -18,22 +18,32 @@ pub struct ReplayArgs {
     pub fast: bool,
 }
 
+/// The longest wait between two frames at the recorded pace: a longer gap (a recording left
+/// running overnight, or a clock that jumped) is shortened to it, with a note.
+pub const MAX_GAP_S: f64 = 60.0;
+
 /// Runs the subcommand: writes each frame@1 document as a line on standard output.
 pub fn run(args: &ReplayArgs) -> Result<()> {
     let f = std::fs::File::open(&args.file)
         .with_context(|| format!("cannot open {}", args.file.display()))?;
     let rec = read_recording(BufReader::new(f))
         .with_context(|| format!("recording {}", args.file.display()))?;
-    if let Some(line) = rec.torn.first() {
-        eprintln!("note: skipped a torn last line ({line}), as left by a crash");
+    if !rec.torn.is_empty() {
+        let lines: Vec<String> = rec.torn.iter().map(|l| l.to_string()).collect();
+        eprintln!(
+            "note: skipped {} torn line(s) ({}), as left by an interrupted write",
+            rec.torn.len(),
+            lines.join(", ")
+        );
     }
     let started = Instant::now();
-    let t0 = rec.frames.first().map_or(0.0, |f| f.t);
+    let due = schedule(rec.frames.iter().map(|f| f.t), |i, gap| {
+        eprintln!("note: the gap of {gap:.3e} s before frame {i} is shortened to {MAX_GAP_S} s")
+    });
     let mut out = std::io::stdout().lock();
-    for frame in &rec.frames {
+    for (frame, due) in rec.frames.iter().zip(due) {
         if !args.fast {
-            let due = Duration::from_secs_f64((frame.t - t0).max(0.0));
-            if let Some(wait) = due.checked_sub(started.elapsed()) {
+            if let Some(wait) = Duration::from_secs_f64(due).checked_sub(started.elapsed()) {
                 std::thread::sleep(wait);
             }
         }
@@ -42,4 +52,43 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     }
     eprintln!("{} frames", rec.frames.len());
     Ok(())
+}
+
+/// When each frame is due, in seconds from the first, from the frames' times `t`: the
+/// recorded gaps, each at most [`MAX_GAP_S`] (`long(i, gap)` is told of every gap it
+/// shortens), a gap backwards (a clock set back) as none. Always finite and non-decreasing.
+fn schedule(t: impl Iterator<Item = f64>, mut long: impl FnMut(usize, f64)) -> Vec<f64> {
+    let mut due = Vec::new();
+    let mut last: Option<f64> = None;
+    let mut at = 0.0;
+    for (i, t) in t.enumerate() {
+        if let Some(prev) = last {
+            let gap = t - prev;
+            if gap.is_nan() || gap > MAX_GAP_S {
+                long(i, gap);
+                at += MAX_GAP_S;
+            } else if gap > 0.0 {
+                at += gap;
+            }
+        }
+        last = Some(t);
+        due.push(at);
+    }
+    due
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn long_and_backward_gaps_are_bounded() {
+        let mut told = Vec::new();
+        let t = [0.0, 0.5, 1e300, 1e300 + 1.0, -1.7e308, 1.7e308, 2.0];
+        let due = schedule(t.into_iter(), |i, _| told.push(i));
+        // 1e300 + 1.0 rounds to 1e300: a gap of zero.
+        assert_eq!(due, vec![0.0, 0.5, 60.5, 60.5, 60.5, 120.5, 120.5]);
+        assert_eq!(told, vec![2, 5]);
+        assert!(due.iter().all(|d| Duration::try_from_secs_f64(*d).is_ok()));
+    }
 }
