@@ -91,6 +91,7 @@ impl Grid {
         if !(self.spacing.is_finite() && self.spacing > 0.0) {
             return Err(Error::invalid("grid", "spacing must be a positive number"));
         }
+        check_size("grid", self.rows, self.cols)?;
         let (r, c) = (self.rows, self.cols);
         let mut vertices = Vec::with_capacity(r * c);
         for i in 0..r {
@@ -169,6 +170,25 @@ pub fn wall() -> Scene {
     scene
 }
 
+/// The most vertices a generated grid or cylinder may have: a million, a net of two million
+/// T-Modules, two hundred times the largest the bench reconstructs (10 224 modules). A larger
+/// request is refused before anything is allocated (a typo of a size would otherwise end the
+/// process when memory runs out).
+pub const MAX_GENERATED_VERTICES: usize = 1_000_000;
+
+/// Refuses a `rows` x `cols` net of more than [`MAX_GENERATED_VERTICES`].
+fn check_size(what: &str, rows: usize, cols: usize) -> Result<()> {
+    match rows.checked_mul(cols) {
+        Some(n) if n <= MAX_GENERATED_VERTICES => Ok(()),
+        _ => Err(Error::invalid(
+            what,
+            format!(
+                "{rows} x {cols} vertices is more than the {MAX_GENERATED_VERTICES} a generated net may have"
+            ),
+        )),
+    }
+}
+
 /// A cylinder of `rings` vertex rings of `around` vertices each (periodic around), radius
 /// `radius`, rings `height` apart along +z, anchored on the bottom ring; outer side facing
 /// away from the axis.
@@ -185,6 +205,7 @@ pub fn cylinder(rings: usize, around: usize, radius: f64, height: f64) -> Result
             "radius and height must be positive",
         ));
     }
+    check_size("cylinder", rings, around)?;
     let v = |i: usize, j: usize| i * around + (j % around);
     let mut vertices = Vec::with_capacity(rings * around);
     for i in 0..rings {
@@ -324,6 +345,19 @@ mod tests {
         // The bottom row is free.
         assert!(!w.is_anchor(2));
         assert!(w.is_anchor(w.vertices.len() - 1));
+    }
+
+    #[test]
+    fn oversized_nets_are_refused_before_allocating() {
+        for (rows, cols) in [(100_000, 100_000), (usize::MAX, 3), (1001, 1000)] {
+            let err = Grid::new(rows, cols, 0.3, Sides::default())
+                .build()
+                .unwrap_err();
+            assert!(err.to_string().contains("more than the"), "{err}");
+        }
+        let err = cylinder(1_000_000, 3, 0.5, 0.3).unwrap_err();
+        assert!(err.to_string().contains("more than the"), "{err}");
+        assert!(Grid::new(3, 3, 0.3, Sides::default()).build().is_ok());
     }
 
     #[test]
