@@ -94,7 +94,9 @@ pub fn overlaps(topology: &Topology, vertices: &[[f64; 3]], radius: f64) -> Over
     let mut found = Overlaps::default();
     let reach = 2.0 * radius;
     if reach > 0.0 && reach.is_finite() {
-        let cell = |p: [f64; 3]| p.map(|c| (c / reach).floor() as i64);
+        // Cells are a filter only (every pair found is measured), so coordinates far beyond
+        // any room (or a radius far below any module) may share the saturated end cells.
+        let cell = |p: [f64; 3]| p.map(|c| ((c / reach).floor() as i64).clamp(-(1 << 52), 1 << 52));
         let mut grid: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
         for (v, p) in vertices.iter().enumerate() {
             if p.iter().all(|c| c.is_finite()) {
@@ -177,6 +179,22 @@ mod tests {
         assert!(overlaps(s.topology(), &bulged, 0.03).is_empty());
         let c = crate::generate::cylinder(4, 12, 0.6, 0.3).unwrap();
         assert!(overlaps(c.topology(), &c.vertices, 0.03).is_empty());
+    }
+
+    #[test]
+    fn extreme_scales_neither_overflow_nor_miss() {
+        let s = grid();
+        // A radius far below the coordinates: every cell index saturates.
+        assert!(overlaps(s.topology(), &s.vertices, 1e-300).is_empty());
+        // Coordinates far beyond a room, two vertices within reach of each other.
+        let mut v = s.vertices.clone();
+        for p in &mut v {
+            p[2] = 1e300;
+        }
+        v[8] = [v[0][0] + 0.01, v[0][1], v[0][2]];
+        let o = overlaps(s.topology(), &v, 0.03);
+        assert_eq!(o.close_vertices.len(), 1);
+        assert_eq!((o.close_vertices[0].0, o.close_vertices[0].1), (0, 8));
     }
 
     #[test]
