@@ -53,10 +53,16 @@ impl NaturalSpline {
             t[i] = t[i - 1] + dist(pts[i - 1], pts[i]);
         }
         let total = t[n];
+        if !total.is_finite() {
+            return Err(Error::invalid(
+                what,
+                "polyline is too long: its length is not a finite number of metres",
+            ));
+        }
         let mut breaks: Vec<f64> = t.iter().map(|x| x / total).collect();
         breaks[n] = 1.0;
         let h: Vec<f64> = (0..n).map(|i| breaks[i + 1] - breaks[i]).collect();
-        if let Some(i) = h.iter().position(|&x| x <= 0.0) {
+        if let Some(i) = h.iter().position(|&x| !(x > 0.0)) {
             return Err(Error::invalid(
                 format!("{what} point {}", i + 1),
                 "parameter interval collapsed (points too close for chord-length parameters)",
@@ -218,6 +224,13 @@ fn second_derivatives(p: &[[f64; 3]], h: &[f64]) -> Vec<[f64; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_polyline_whose_length_overflows_is_refused() {
+        let err = NaturalSpline::fit(&[[0.0; 3], [1e200, 0.0, 0.0], [1e200, 1e200, 0.0]], "m")
+            .unwrap_err();
+        assert!(err.to_string().contains("too long"), "{err}");
+    }
 
     fn arc(n: usize) -> Vec<[f64; 3]> {
         (0..=n)
