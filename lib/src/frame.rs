@@ -56,12 +56,18 @@ impl Frame {
         })
     }
 
-    /// Checks the frame against a scene: one entry per edge, finite values, band readings of
-    /// the kind the scene senses, and nothing physically impossible (a member shorter than its
-    /// rigid parts, an extension below `-travel` or above twice the travel, a length over twice
-    /// `max_length`). Readings merely outside the module range pass here and are flagged by
+    /// Checks the frame against a scene: a finite time, one entry per edge, finite values,
+    /// band readings of the kind the scene senses, and nothing physically impossible (a member
+    /// shorter than its rigid parts, an extension below `-travel` or above twice the travel, a
+    /// length over twice `max_length`). Readings merely outside the module range pass here and are flagged by
     /// the solve.
     pub fn check(&self, scene: &Scene) -> Result<()> {
+        if !self.t.is_finite() {
+            return Err(Error::invalid(
+                "frame",
+                format!("t {} is not finite", self.t),
+            ));
+        }
         let n = scene.edge_count();
         if self.edges.len() != n {
             return Err(Error::invalid(

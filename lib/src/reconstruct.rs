@@ -192,6 +192,31 @@ impl Options {
             ..Default::default()
         }
     }
+
+    /// Refuses options no solve can run with: a tolerance that is not a positive finite
+    /// number, a budget of no iterations, a gravity that is not finite or has a negative mass.
+    /// [`Reconstructor::solve`] checks its options with it before anything else.
+    pub fn check(&self) -> Result<()> {
+        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
+            return Err(crate::Error::invalid(
+                "options",
+                format!(
+                    "the tolerance must be a positive number of metres, not {}",
+                    self.tolerance
+                ),
+            ));
+        }
+        if self.max_iterations == 0 {
+            return Err(crate::Error::invalid(
+                "options",
+                "the iteration budget must be at least one iteration",
+            ));
+        }
+        if let Some(g) = &self.gravity {
+            g.check()?;
+        }
+        Ok(())
+    }
 }
 
 /// A reconstruction state for one scene: reuses the symbolic factorisations between frames
@@ -386,9 +411,7 @@ impl Reconstructor {
     pub fn solve(&mut self, frame: &Frame, options: &Options) -> Result<Geometry> {
         let started = Instant::now();
         frame.check(&self.scene)?;
-        if let Some(g) = &options.gravity {
-            g.check()?;
-        }
+        options.check()?;
         let p = self.scene.module.clone();
         let mut warnings = Vec::new();
         // Per member: its sensed state (or a fallback) and its data weight.
@@ -559,8 +582,8 @@ impl Reconstructor {
         }
         if !outcome.converged {
             warnings.push(format!(
-                "not converged after {} iterations: the last Gauss-Newton step was {:.3e} m",
-                outcome.iterations, outcome.step
+                "not converged after {iterations} iterations: the last Gauss-Newton step was {:.3e} m",
+                outcome.step
             ));
         }
         let all_finite = vertices

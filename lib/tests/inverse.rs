@@ -262,6 +262,30 @@ fn bad_targets_are_named() {
         .unwrap_err()
         .to_string();
     assert!(err.contains("nearest anchor"), "{err}");
+    // Options no solve can run with are named before anything runs.
+    let near = height_field(&f, [-0.3, 1.8], [-0.3, 2.1], 0.1);
+    for (options, named) in [
+        (
+            InverseOptions {
+                max_anchor_distance: Some(f64::NAN),
+                ..InverseOptions::default()
+            },
+            "max_anchor_distance",
+        ),
+        (
+            InverseOptions {
+                fit: Options {
+                    tolerance: f64::NAN,
+                    ..InverseOptions::default().fit
+                },
+                ..InverseOptions::default()
+            },
+            "fit: ",
+        ),
+    ] {
+        let err = inverse(&scene, &near, &options).unwrap_err().to_string();
+        assert!(err.contains(named), "{err}");
+    }
     // A bare edge net has no normals to fit with.
     let net = Scene::new(
         vec![[0.0, 0.0, 0.0], [0.3, 0.0, 0.0], [0.6, 0.0, 0.0]],

@@ -459,3 +459,29 @@ fn a_repeated_frame_returns_the_last_converged_answer_and_a_changed_one_is_solve
     assert!(carried.iterations > 0);
     assert!(max_distance(&carried, &cut) > 0.0);
 }
+
+#[test]
+fn options_no_solve_can_run_with_are_refused() {
+    let scene = Grid::new(3, 3, 0.3, Sides::default()).build().unwrap();
+    let frame = lengths(&scene, |_| 0.3);
+    for (tolerance, budget) in [
+        (0.0, 200),
+        (-1e-6, 200),
+        (f64::NAN, 200),
+        (f64::INFINITY, 200),
+        (1e-6, 0),
+    ] {
+        let options = Options {
+            tolerance,
+            max_iterations: budget,
+            ..Options::default()
+        };
+        let err = reconstruct(&scene, &frame, &options).unwrap_err();
+        let text = err.to_string();
+        assert!(
+            text.contains("tolerance") || text.contains("iteration budget"),
+            "{tolerance} / {budget}: {text}"
+        );
+    }
+    assert!(reconstruct(&scene, &frame, &Options::default()).is_ok());
+}

@@ -487,6 +487,19 @@ fn check_options(o: &InverseOptions) -> Result<()> {
             "max_rounds and fit_passes must be at least 1",
         ));
     }
+    if let Some(d) = o.max_anchor_distance
+        && !(d.is_finite() && d >= 0.0)
+    {
+        return Err(Error::invalid(
+            "inverse options",
+            format!("max_anchor_distance = {d} must be a finite number of metres >= 0"),
+        ));
+    }
+    for (name, options) in [("reconstruct", &o.reconstruct), ("fit", &o.fit)] {
+        options
+            .check()
+            .map_err(|e| Error::invalid("inverse options", format!("{name}: {e}")))?;
+    }
     Ok(())
 }
 
