@@ -53,7 +53,32 @@ enum Command {
     Studio(cmd::studio::StudioArgs),
 }
 
-fn main() -> Result<()> {
+fn main() -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("Error: {}", causes(&e).join("\n  because: "));
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+/// The error's chain of causes, each once: a cause whose text the one before it already
+/// ends with (a library error that prints its source and also returns it as its source) is
+/// left out.
+fn causes(e: &anyhow::Error) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if out.last().is_some_and(|last| last.ends_with(&text)) {
+            continue;
+        }
+        out.push(text);
+    }
+    out
+}
+
+fn run() -> Result<()> {
     tracing_subscriber::fmt()
         .with_env_filter(
             tracing_subscriber::EnvFilter::try_from_default_env()
@@ -79,5 +104,24 @@ fn main() -> Result<()> {
         Command::BenchMirror(args) => cmd::bench_mirror::run(args),
         #[cfg(feature = "zenoh")]
         Command::Studio(args) => cmd::studio::run(args),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::causes;
+
+    #[test]
+    fn a_cause_already_printed_is_left_out() {
+        let json = serde_json::from_str::<[f64; 3]>("[1, 2, 3, 4]").unwrap_err();
+        let lib = meshtwin::Error::Json {
+            what: "scene",
+            source: json,
+        };
+        let e = anyhow::Error::new(lib).context("reading wall.scene.json");
+        let c = causes(&e);
+        assert_eq!(c.len(), 2, "{c:?}");
+        assert_eq!(c[0], "reading wall.scene.json");
+        assert!(c[1].starts_with("scene: "), "{c:?}");
     }
 }

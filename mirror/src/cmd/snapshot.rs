@@ -192,7 +192,6 @@ pub fn run(args: &SnapshotArgs) -> Result<()> {
         SnapshotAction::List { dir } => {
             let (entries, problems) = list(dir)?;
             for p in &problems {
-                tracing::warn!("{p}");
                 eprintln!("warning: {p}");
             }
             if entries.is_empty() {
