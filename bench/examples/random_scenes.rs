@@ -14,6 +14,13 @@
 //! converged, wall time, RMS and largest error against the truth, the error over the floor,
 //! and the warnings the geometry carries. A scene whose truth cannot be simulated (a shape the
 //! modules cannot take) is reported and skipped. Nothing here is asserted: it measures.
+//!
+//! `FROM_TRUTH=1` also prints, after the table, a second one that asks whether a scene's
+//! failure is its start: the 2 mm frame solved from the truth's own shape (its vertices and
+//! member centrelines, as the bench's references) beside the cold solve, each with whether it
+//! converged, its iterations and its energy (the physical problem's as exported for the peer,
+//! without the multiplier rounds' shifts: total and the length rows' share), and the two
+//! answers' RMS distance.
 
 mod common;
 
@@ -22,7 +29,7 @@ use std::time::Instant;
 use meshtwin::generate::{Grid, Sides};
 use meshtwin::{Options, Reconstructor};
 use meshtwin_bench::Scenario;
-use meshtwin_bench::run::{baselines, vertex_error};
+use meshtwin_bench::run::{baselines, truth_start, vertex_error};
 use meshtwin_bench::scenario::Term;
 use meshtwin_bench::truth::ground_truth_cached;
 use meshtwin_truth::PhysicsOptions;
@@ -170,6 +177,8 @@ fn main() {
         "| seed | scene | modules | truth | floor mm | model mm | cold: its, conv, ms, RMS / max mm, x floor | warm: its, conv, ms, RMS mm, x floor | warnings |"
     );
     println!("| ---: | --- | ---: | --- | ---: | ---: | --- | --- | --- |");
+    let from_truth = std::env::var("FROM_TRUTH").is_ok_and(|v| v == "1");
+    let mut start_rows = Vec::new();
     for seed in first..first + count {
         let (sc, description) = random_scenario(seed);
         let modules = sc.scene.edge_count();
@@ -241,6 +250,9 @@ fn main() {
             Err(e) => format!("error: {e}"),
         };
         warnings.dedup();
+        if from_truth {
+            start_rows.push(start_row(seed, &sc, &gt, &options, cold.as_ref().ok()));
+        }
         println!(
             "| {seed} | {description} | {modules} | {} | {:.2} | {:.2} | {cold_cell} | {warm_cell} | {} |",
             if gt.state.converged {
@@ -259,5 +271,65 @@ fn main() {
                 warnings.join("; ")
             }
         );
+    }
+    if from_truth {
+        println!();
+        println!(
+            "| seed | from the truth: conv, its, energy J (lengths J) | cold: conv, its, energy J (lengths J) | apart, RMS mm |"
+        );
+        println!("| ---: | --- | --- | ---: |");
+        for row in start_rows {
+            println!("{row}");
+        }
+    }
+}
+
+/// One row of the `FROM_TRUTH` table: the 2 mm frame solved from the truth's shape beside the
+/// cold solve `cold` (`None` when it failed).
+fn start_row(
+    seed: u64,
+    sc: &Scenario,
+    gt: &meshtwin_bench::truth::GroundTruth,
+    options: &Options,
+    cold: Option<&meshtwin::Geometry>,
+) -> String {
+    // Energies of the physical problem (the refinement problem as exported for the peer: no
+    // multiplier shifts, which differ between the two solves' histories), total and its
+    // distance goals (the length rows), at each answer.
+    let energies = |g: &meshtwin::Geometry| -> Option<(f64, f64)> {
+        let mut r = Reconstructor::new(sc.scene.clone());
+        r.warm_start_from(g, meshtwin::Variant::Full);
+        let q = r.refinement_problem(&gt.state.quantised, options).ok()?;
+        let total = q.energy_at(&q.particles)?;
+        let mut d = q.clone();
+        d.goals
+            .retain(|g| matches!(g, meshtwin::solve::export::ExportedGoal::Distance { .. }));
+        Some((total, d.energy_at(&d.particles)?))
+    };
+    let cell = |g: &meshtwin::Geometry| {
+        let (total, lengths) = energies(g).unwrap_or((f64::NAN, f64::NAN));
+        format!(
+            "{}, {}, {total:.4} ({lengths:.4})",
+            if g.converged { "yes" } else { "**no**" },
+            g.iterations
+        )
+    };
+    let Some(start) = truth_start(sc, &gt.state) else {
+        return format!("| {seed} | no polylines in the cached truth | - | - |");
+    };
+    let mut r = Reconstructor::new(sc.scene.clone());
+    r.warm_start_from(&start, meshtwin::Variant::Full);
+    match (r.solve(&gt.state.quantised, options), cold) {
+        (Ok(t), Some(c)) => {
+            let (apart, _) = vertex_error(sc, &t.vertices, &c.vertices);
+            format!(
+                "| {seed} | {} | {} | {:.1} |",
+                cell(&t),
+                cell(c),
+                apart * 1e3
+            )
+        }
+        (Ok(t), None) => format!("| {seed} | {} | failed | - |", cell(&t)),
+        (Err(e), _) => format!("| {seed} | error: {e} | - | - |"),
     }
 }

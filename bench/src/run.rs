@@ -209,8 +209,9 @@ pub fn baselines(scenario: &Scenario, truth: &GroundTruth) -> Result<Baselines> 
 
 /// The truth's shape as a starting geometry for the reconstruction model: its vertex centres
 /// and its member centrelines at the model's points (`None` when the truth was cached without
-/// its polylines, or they do not match the scene).
-fn truth_start(scenario: &Scenario, state: &TruthState) -> Option<Geometry> {
+/// its polylines, or they do not match the scene). [`baselines`] refines its references from
+/// it; `examples/random_scenes.rs` (`FROM_TRUTH=1`) compares a solve from it with a cold one.
+pub fn truth_start(scenario: &Scenario, state: &TruthState) -> Option<Geometry> {
     let scene = &scenario.scene;
     if state.polylines.len() != scene.edge_count() || state.vertices.len() != scene.vertices.len() {
         return None;
