@@ -487,6 +487,16 @@ fn read_ply(bytes: &[u8]) -> Result<Raw> {
         }
     };
     for el in &elements {
+        if el.properties.is_empty() {
+            // Items of no properties take no bytes: nothing to read, however many.
+            if el.count > 0 && (el.name == "vertex" || el.name == "face") {
+                return Err(Error::invalid(
+                    what,
+                    format!("element {} has no properties", el.name),
+                ));
+            }
+            continue;
+        }
         let xyz: Vec<Option<usize>> = ["x", "y", "z"]
             .iter()
             .map(|n| {
@@ -632,13 +642,30 @@ fn read_glb(bytes: &[u8]) -> Result<Raw> {
         if view.get("buffer").and_then(Value::as_u64).unwrap_or(0) != 0 {
             return Err(bad("refers to an external buffer".into()));
         }
-        let start = view.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize
-            + acc.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize;
+        let start = (view.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize)
+            .checked_add(acc.get("byteOffset").and_then(Value::as_u64).unwrap_or(0) as usize)
+            .ok_or_else(|| bad("its byte offset is out of range".into()))?;
         let stride = view
             .get("byteStride")
             .and_then(Value::as_u64)
             .map(|s| s as usize)
             .unwrap_or(size * width);
+        // The accessor's last byte must lie inside the binary chunk (checked before anything
+        // is allocated: the counts are the file's word).
+        let end = count.checked_sub(1).map_or(Some(0), |last| {
+            last.checked_mul(stride)
+                .and_then(|o| o.checked_add(start))
+                .and_then(|o| o.checked_add(width * size))
+        });
+        match end {
+            Some(end) if end <= bin.len() => {}
+            _ => {
+                return Err(bad(format!(
+                    "{count} items of {width} x {size} bytes from byte {start} (stride {stride}) read past the binary chunk of {} bytes",
+                    bin.len()
+                )));
+            }
+        }
         let mut out = Vec::with_capacity(count * width);
         for i in 0..count {
             for c in 0..width {
@@ -720,7 +747,20 @@ fn read_glb(bytes: &[u8]) -> Result<Raw> {
     } else {
         let mut stack: Vec<(usize, [f64; 16], usize)> =
             roots.iter().map(|&n| (n, IDENTITY, 0)).collect();
+        // glTF's node trees are disjoint: a node reached twice (a shared child, a root listed
+        // twice) is refused rather than walked again, which would let a small file ask for an
+        // exponential walk.
+        let mut seen = vec![false; nodes.len()];
         while let Some((n, parent, depth)) = stack.pop() {
+            if let Some(s) = seen.get_mut(n) {
+                if *s {
+                    return Err(Error::invalid(
+                        what,
+                        format!("node {n} is reached twice (glTF node trees do not share nodes)"),
+                    ));
+                }
+                *s = true;
+            }
             if depth > 64 {
                 return Err(Error::invalid(
                     what,
@@ -877,5 +917,89 @@ mod tests {
             .to_string();
         assert!(err.contains("end_header"), "{err}");
         assert!(TargetMesh::read(&b"solid x\nfacet"[..], MeshFormat::Stl, 1.0).is_err());
+    }
+
+    /// A GLB of `json` and a binary chunk of `bin` bytes.
+    fn glb(json: &str, bin: &[u8]) -> Vec<u8> {
+        let mut j = json.as_bytes().to_vec();
+        while j.len() % 4 != 0 {
+            j.push(b' ');
+        }
+        let mut b = bin.to_vec();
+        while b.len() % 4 != 0 {
+            b.push(0);
+        }
+        let total = 12 + 8 + j.len() + 8 + b.len();
+        let mut out = b"glTF".to_vec();
+        out.extend_from_slice(&2u32.to_le_bytes());
+        out.extend_from_slice(&(total as u32).to_le_bytes());
+        out.extend_from_slice(&(j.len() as u32).to_le_bytes());
+        out.extend_from_slice(b"JSON");
+        out.extend_from_slice(&j);
+        out.extend_from_slice(&(b.len() as u32).to_le_bytes());
+        out.extend_from_slice(b"BIN\0");
+        out.extend_from_slice(&b);
+        out
+    }
+
+    #[test]
+    fn crafted_counts_and_node_graphs_are_refused_quickly() {
+        // One triangle: three positions (f32) and three u16 indices.
+        let mut bin = Vec::new();
+        for c in [0.0f32, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0] {
+            bin.extend_from_slice(&c.to_le_bytes());
+        }
+        for i in [0u16, 1, 2] {
+            bin.extend_from_slice(&i.to_le_bytes());
+        }
+        let doc = |count: &str, offset: &str, nodes: &str| {
+            format!(
+                r#"{{"asset":{{"version":"2.0"}},"buffers":[{{"byteLength":44}}],
+                "bufferViews":[{{"buffer":0,"byteOffset":0,"byteLength":36}},{{"buffer":0,"byteOffset":36,"byteLength":6}}],
+                "accessors":[{{"bufferView":0,"componentType":5126,"count":{count},"type":"VEC3","byteOffset":{offset}}},
+                             {{"bufferView":1,"componentType":5123,"count":3,"type":"SCALAR"}}],
+                "meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}},"indices":1}}]}}],
+                "nodes":{nodes},"scenes":[{{"nodes":[0]}}],"scene":0}}"#
+            )
+        };
+        let one = r#"[{"mesh":0}]"#;
+        let ok = TargetMesh::read(
+            glb(&doc("3", "0", one), &bin).as_slice(),
+            MeshFormat::Glb,
+            1.0,
+        );
+        assert_eq!(ok.unwrap().triangles.len(), 1);
+        for (count, offset) in [
+            ("2305843009213693952", "0"),
+            ("18446744073709551615", "0"),
+            ("3", "18446744073709551615"),
+        ] {
+            let err = TargetMesh::read(
+                glb(&doc(count, offset, one), &bin).as_slice(),
+                MeshFormat::Glb,
+                1.0,
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(err.contains("accessor 0"), "{count} / {offset}: {err}");
+        }
+        // Forty nodes each listing the next four times: 4^40 paths if walked as a tree.
+        let mut nodes: Vec<String> = (0..40)
+            .map(|i| format!(r#"{{"children":[{0},{0},{0},{0}]}}"#, i + 1))
+            .collect();
+        nodes.push(r#"{"mesh":0}"#.into());
+        let dag = format!("[{}]", nodes.join(","));
+        let err = TargetMesh::read(
+            glb(&doc("3", "0", &dag), &bin).as_slice(),
+            MeshFormat::Glb,
+            1.0,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("reached twice"), "{err}");
+        // A PLY element of no properties and a count near 2^64 takes no bytes to skip.
+        let ply = "ply\nformat ascii 1.0\nelement junk 18446744073709551615\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
+        let m = TargetMesh::read(ply.as_bytes(), MeshFormat::Ply, 1.0).unwrap();
+        assert_eq!(m.triangles.len(), 1);
     }
 }
