@@ -1,8 +1,8 @@
 //! Target meshes: triangle meshes as CAD tools export them (OBJ, STL, PLY, glTF binary), read
 //! from a [`Read`], welded and checked.
 //!
-//! STL goes through `stl_io`. OBJ, PLY and GLB are read by hand: each needs only vertex
-//! positions and triangle indices, which is a few dozen lines per format, while the crates
+//! ASCII STL goes through `stl_io`. Binary STL, OBJ, PLY and GLB are read by hand: each needs
+//! only vertex positions and triangle indices, which is a few dozen lines per format, while the crates
 //! that read them in full (tobj, ply-rs, gltf) would more than double the library's
 //! dependencies for that. Every reader refuses what it cannot read with an error naming the
 //! format, the line or element, and the problem.
@@ -230,9 +230,38 @@ pub(crate) fn norm(a: [f64; 3]) -> f64 {
 
 type Raw = (Vec<[f64; 3]>, Vec<[usize; 3]>);
 
+/// Bytes of a binary STL's header (80) and triangle count (4).
+const STL_HEADER: usize = 84;
+
+/// Bytes of one binary STL triangle: normal and three corners (12 `f32`), attribute (2).
+const STL_TRIANGLE: usize = 50;
+
+/// Reads an STL file, binary or ASCII. A binary STL is exactly `84 + 50 * count` bytes for the
+/// triangle count in its header; a file of that size is read as binary whatever its header
+/// says (binary headers may start with "solid" too). Any other file starting with "solid" is
+/// read as ASCII; anything else is refused, naming the count and the sizes.
 fn read_stl(bytes: &[u8]) -> Result<Raw> {
-    let mesh = stl_io::read_stl(&mut Cursor::new(bytes))
-        .map_err(|e| Error::invalid("target (STL)", format!("cannot parse: {e}")))?;
+    let what = "target (STL)";
+    let binary = binary_stl_size_problem(bytes);
+    let Some(problem) = binary else {
+        return Ok(read_binary_stl(bytes));
+    };
+    let ascii = bytes.starts_with(b"solid") && bytes.get(5).is_none_or(|b| b.is_ascii_whitespace());
+    if !ascii {
+        return Err(Error::invalid(what, problem));
+    }
+    // stl_io's ASCII reader wants "solid " with a space; a bare "solid" line is as valid.
+    let text: std::borrow::Cow<[u8]> = if bytes.starts_with(b"solid ") {
+        bytes.into()
+    } else {
+        [b"solid ".as_slice(), &bytes[5..]].concat().into()
+    };
+    let mesh = stl_io::read_stl(&mut Cursor::new(text)).map_err(|e| {
+        Error::invalid(
+            what,
+            format!("starts with \"solid\" but is not ASCII STL ({e}), and not {problem}"),
+        )
+    })?;
     let positions = mesh
         .vertices
         .iter()
@@ -240,6 +269,80 @@ fn read_stl(bytes: &[u8]) -> Result<Raw> {
         .collect();
     let triangles = mesh.faces.iter().map(|f| f.vertices).collect();
     Ok((positions, triangles))
+}
+
+/// Why `bytes` is not a binary STL (its size against its header's triangle count), or `None`
+/// when it is one.
+fn binary_stl_size_problem(bytes: &[u8]) -> Option<String> {
+    let size = bytes.len();
+    if size < STL_HEADER {
+        return Some(if size == 0 {
+            "binary STL: the file is empty".to_string()
+        } else {
+            format!(
+                "binary STL: the file has {} bytes, fewer than the {STL_HEADER} of its header and triangle count",
+                grouped(size as u64)
+            )
+        });
+    }
+    let count = u32::from_le_bytes([bytes[80], bytes[81], bytes[82], bytes[83]]) as u64;
+    let expected = STL_HEADER as u64 + STL_TRIANGLE as u64 * count;
+    if expected == size as u64 {
+        return None;
+    }
+    let body = size - STL_HEADER;
+    let fits = if body.is_multiple_of(STL_TRIANGLE) {
+        format!(
+            " (the size of {} triangles)",
+            grouped((body / STL_TRIANGLE) as u64)
+        )
+    } else {
+        format!(
+            " ({} triangles and {} bytes more)",
+            grouped((body / STL_TRIANGLE) as u64),
+            body % STL_TRIANGLE
+        )
+    };
+    Some(format!(
+        "binary STL: the header counts {count} triangles ({} bytes) but the file has {} bytes{fits}",
+        grouped(expected),
+        grouped(size as u64)
+    ))
+}
+
+/// The triangles of a binary STL whose size matches its count (checked by
+/// [`binary_stl_size_problem`]): three corners each, welded later.
+fn read_binary_stl(bytes: &[u8]) -> Raw {
+    let f = |b: &[u8], k: usize| {
+        f32::from_le_bytes([b[4 * k], b[4 * k + 1], b[4 * k + 2], b[4 * k + 3]]) as f64
+    };
+    let mut positions = Vec::new();
+    let mut triangles = Vec::new();
+    for (t, tri) in bytes[STL_HEADER..].chunks_exact(STL_TRIANGLE).enumerate() {
+        // Floats 0-2 are the normal (unused: the corners' order gives it), 3-11 the corners.
+        for c in 0..3 {
+            positions.push([f(tri, 3 + 3 * c), f(tri, 4 + 3 * c), f(tri, 5 + 3 * c)]);
+        }
+        triangles.push([3 * t, 3 * t + 1, 3 * t + 2]);
+    }
+    (positions, triangles)
+}
+
+/// `n` with its digits in groups of three from 10 000 up, as the project's documents write
+/// numbers ("50 084").
+fn grouped(n: u64) -> String {
+    let digits = n.to_string();
+    if n < 10_000 {
+        return digits;
+    }
+    let mut out = String::new();
+    for (i, c) in digits.chars().enumerate() {
+        if i > 0 && (digits.len() - i).is_multiple_of(3) {
+            out.push(' ');
+        }
+        out.push(c);
+    }
+    out
 }
 
 fn read_obj(bytes: &[u8]) -> Result<Raw> {
@@ -1001,5 +1104,105 @@ mod tests {
         let ply = "ply\nformat ascii 1.0\nelement junk 18446744073709551615\nelement vertex 3\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n0 1 0\n3 0 1 2\n";
         let m = TargetMesh::read(ply.as_bytes(), MeshFormat::Ply, 1.0).unwrap();
         assert_eq!(m.triangles.len(), 1);
+    }
+
+    /// A binary STL of `triangles` (each three corners) whose header counts `count`.
+    fn binary_stl(header: &[u8], count: u32, triangles: &[[[f32; 3]; 3]]) -> Vec<u8> {
+        let mut b = vec![b' '; 80];
+        b[..header.len()].copy_from_slice(header);
+        b.extend_from_slice(&count.to_le_bytes());
+        for t in triangles {
+            b.extend_from_slice(&[0u8; 12]);
+            for c in t.iter().flatten() {
+                b.extend_from_slice(&c.to_le_bytes());
+            }
+            b.extend_from_slice(&[0u8; 2]);
+        }
+        b
+    }
+
+    /// The unit square as two triangles, and a third beside it.
+    const STL_TRIANGLES: [[[f32; 3]; 3]; 3] = [
+        [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0]],
+        [[0.0, 0.0, 0.0], [1.0, 1.0, 0.0], [0.0, 1.0, 0.0]],
+        [[1.0, 0.0, 0.0], [2.0, 0.0, 0.0], [1.0, 1.0, 0.0]],
+    ];
+
+    fn stl_error(bytes: &[u8]) -> String {
+        TargetMesh::read(bytes, MeshFormat::Stl, 1.0)
+            .unwrap_err()
+            .to_string()
+    }
+
+    #[test]
+    fn binary_stl_is_read_whole_or_refused_naming_count_and_size() {
+        // Valid, including a header that starts with "solid" as some exporters write.
+        for header in [&b"meshtwin"[..], b"solid exported by a CAD tool"] {
+            let m = TargetMesh::read(
+                binary_stl(header, 3, &STL_TRIANGLES).as_slice(),
+                MeshFormat::Stl,
+                1.0,
+            )
+            .unwrap();
+            assert_eq!(m.triangles.len(), 3, "{header:?}");
+            assert!((m.area() - 1.5).abs() < 1e-12);
+        }
+        // The count too small: the last triangle would be dropped.
+        let err = stl_error(&binary_stl(b"x", 2, &STL_TRIANGLES));
+        assert!(
+            err.contains("the header counts 2 triangles (184 bytes) but the file has 234 bytes (the size of 3 triangles)"),
+            "{err}"
+        );
+        // The count too large, and with a "solid" header (not ASCII either).
+        let err = stl_error(&binary_stl(b"solid x", 1000, &STL_TRIANGLES));
+        assert!(
+            err.contains(
+                "the header counts 1000 triangles (50 084 bytes) but the file has 234 bytes"
+            ),
+            "{err}"
+        );
+        assert!(err.contains("not ASCII STL"), "{err}");
+        // Truncated in the middle of a triangle.
+        let mut cut = binary_stl(b"x", 3, &STL_TRIANGLES);
+        cut.truncate(cut.len() - 7);
+        let err = stl_error(&cut);
+        assert!(
+            err.contains("the header counts 3 triangles (234 bytes) but the file has 227 bytes (2 triangles and 43 bytes more)"),
+            "{err}"
+        );
+        // Empty, shorter than a header, random bytes.
+        assert!(stl_error(b"").contains("binary STL: the file is empty"));
+        let err = stl_error(&[7u8; 40]);
+        assert!(err.contains("has 40 bytes, fewer than the 84"), "{err}");
+        let mut state = 12345u32;
+        let garbage: Vec<u8> = (0..1000)
+            .map(|_| {
+                state = state.wrapping_mul(1_103_515_245).wrapping_add(12345);
+                (state >> 16) as u8
+            })
+            .collect();
+        let err = stl_error(&garbage);
+        assert!(
+            err.starts_with("target (STL): binary STL: the header counts")
+                && err.contains("but the file has 1000 bytes"),
+            "{err}"
+        );
+    }
+
+    #[test]
+    fn ascii_stl_is_still_read() {
+        let facet = |t: &[[f32; 3]; 3]| {
+            let mut s = "facet normal 0 0 1\nouter loop\n".to_string();
+            for c in t {
+                s += &format!("vertex {} {} {}\n", c[0], c[1], c[2]);
+            }
+            s + "endloop\nendfacet\n"
+        };
+        let body: String = STL_TRIANGLES.iter().map(facet).collect();
+        for head in ["solid square\n", "solid\n"] {
+            let text = format!("{head}{body}endsolid square\n");
+            let m = TargetMesh::read(text.as_bytes(), MeshFormat::Stl, 1.0).unwrap();
+            assert_eq!(m.triangles.len(), 3, "{head:?}");
+        }
     }
 }
