@@ -250,6 +250,16 @@ fn read_stl(bytes: &[u8]) -> Result<Raw> {
     if !ascii {
         return Err(Error::invalid(what, problem));
     }
+    // An ASCII STL is text. (stl_io reads a file that fails its ASCII probe as binary, as
+    // many triangles as its header counts: never hand it one that is not text.)
+    if let Err(e) = std::str::from_utf8(bytes) {
+        return Err(Error::invalid(
+            what,
+            format!(
+                "starts with \"solid\" but is not ASCII STL (not text: {e}), and not {problem}"
+            ),
+        ));
+    }
     // stl_io's ASCII reader wants "solid " with a space; a bare "solid" line is as valid.
     let text: std::borrow::Cow<[u8]> = if bytes.starts_with(b"solid ") {
         bytes.into()
@@ -1147,12 +1157,15 @@ mod tests {
             assert_eq!(m.triangles.len(), 3, "{header:?}");
             assert!((m.area() - 1.5).abs() < 1e-12);
         }
-        // The count too small: the last triangle would be dropped.
-        let err = stl_error(&binary_stl(b"x", 2, &STL_TRIANGLES));
-        assert!(
-            err.contains("the header counts 2 triangles (184 bytes) but the file has 234 bytes (the size of 3 triangles)"),
-            "{err}"
-        );
+        // The count too small: the last triangle would be dropped (also where the header
+        // starts with "solid", which once went to stl_io's binary fallback).
+        for header in [&b"x"[..], b"solid x"] {
+            let err = stl_error(&binary_stl(header, 2, &STL_TRIANGLES));
+            assert!(
+                err.contains("the header counts 2 triangles (184 bytes) but the file has 234 bytes (the size of 3 triangles)"),
+                "{err}"
+            );
+        }
         // The count too large, and with a "solid" header (not ASCII either).
         let err = stl_error(&binary_stl(b"solid x", 1000, &STL_TRIANGLES));
         assert!(
