@@ -78,56 +78,76 @@ impl Frame {
                 ),
             ));
         }
-        let p = &scene.module;
         for (i, r) in self.edges.iter().enumerate() {
-            let Some(r) = r else { continue };
-            let what = || format!("frame edge {i}");
-            if let Some(v) = r.values().into_iter().find(|v| !v.is_finite()) {
-                return Err(Error::invalid(what(), format!("value {v} is not finite")));
-            }
-            match r {
-                Reading::Length { length } => {
-                    if *length <= p.fixed_length() || *length > 2.0 * p.max_length {
-                        return Err(Error::invalid(
-                            what(),
-                            format!(
-                                "length {length} m is impossible for this module (rigid parts {} m, max_length {} m)",
-                                p.fixed_length(),
-                                p.max_length
-                            ),
-                        ));
-                    }
-                }
-                Reading::Bands { inner, .. } => {
-                    if inner.is_some() && scene.sensors == Sensors::Outer {
-                        return Err(Error::invalid(
-                            what(),
-                            "has inner band readings but the scene senses outer bands only",
-                        ));
-                    }
-                    for e in r.values() {
-                        if e < -p.travel() || e > 2.0 * p.travel() {
-                            return Err(Error::invalid(
-                                what(),
-                                format!(
-                                    "band extension {e} m is impossible (travel is 0 to {} m)",
-                                    p.travel()
-                                ),
-                            ));
-                        }
-                    }
-                    let s = r.sensed(p);
-                    if s.spans.iter().any(|&s| s <= 0.0) {
-                        return Err(Error::invalid(
-                            what(),
-                            "band extensions give a free span of zero or less",
-                        ));
-                    }
-                }
+            if let Some(problem) = r.as_ref().and_then(|r| reading_problem(r, scene)) {
+                return Err(Error::invalid(format!("frame edge {i}"), problem));
             }
         }
         Ok(())
     }
+}
+
+/// What makes `reading` impossible for `scene`'s modules, or `None` when a frame may hold it:
+/// a non-finite value, a length not longer than the rigid parts or above twice `max_length`,
+/// inner bands in an outer-only scene, a band extension below `-travel` or above twice the
+/// travel, a free span of zero or less. The one range check of readings: [`Frame::check`]
+/// applies it to every reading it reads and [`crate::measure::measure`] to every reading it
+/// writes, so that measure never writes a frame the reader refuses.
+pub(crate) fn reading_problem(reading: &Reading, scene: &Scene) -> Option<String> {
+    let p = &scene.module;
+    if let Some(v) = reading.values().into_iter().find(|v| !v.is_finite()) {
+        return Some(format!("value {v} is not finite"));
+    }
+    match reading {
+        Reading::Length { length } => {
+            if *length <= p.fixed_length() || *length > 2.0 * p.max_length {
+                return Some(format!(
+                    "length {} m is impossible for this module (rigid parts {} m, max_length {} m)",
+                    nm(*length),
+                    nm(p.fixed_length()),
+                    nm(p.max_length)
+                ));
+            }
+        }
+        Reading::Bands { outer, inner } => {
+            if inner.is_some() && scene.sensors == Sensors::Outer {
+                return Some(
+                    "has inner band readings but the scene senses outer bands only".to_string(),
+                );
+            }
+            let bands = [("outer", Some(outer)), ("inner", inner.as_ref())];
+            for (band, values) in bands {
+                for (side, &e) in ["a", "b"].iter().zip(values.into_iter().flatten()) {
+                    if e < -p.travel() || e > 2.0 * p.travel() {
+                        return Some(format!(
+                            "{band} band extension {} m on side {side} is impossible (travel is 0 to {} m; a frame may hold {} to {} m)",
+                            nm(e),
+                            nm(p.travel()),
+                            nm(-p.travel()),
+                            nm(2.0 * p.travel())
+                        ));
+                    }
+                }
+            }
+            let spans = reading.sensed(p).spans;
+            for (side, s) in ["a", "b"].iter().zip(spans) {
+                if s <= 0.0 {
+                    return Some(format!(
+                        "band extensions give side {side} a free span of {} m: zero or less",
+                        nm(s)
+                    ));
+                }
+            }
+        }
+    }
+    None
+}
+
+/// `x` rounded to the nanometre, so that a message says 0.17 where the arithmetic left
+/// 0.17000000000000004.
+fn nm(x: f64) -> f64 {
+    let r = (x * 1e9).round() / 1e9;
+    if r.is_finite() { r } else { x }
 }
 
 #[cfg(test)]

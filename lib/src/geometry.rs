@@ -59,6 +59,15 @@ impl SoftMode {
 /// The format tag of a geometry document.
 pub const GEOMETRY_FORMAT: &str = "meshtwin/geometry@1";
 
+/// How far, metres, a member polyline's first and last points may lie from the centres of its
+/// two vertices in a geometry checked against a scene ([`Geometry::check`]). The model starts
+/// and ends every member at its vertex centres: p0 and the last point are the vertex
+/// particles themselves (the cylinder rim p1 lies `vertex_radius` further on, inside the
+/// rigid cylinder), so a solve's geometry meets them exactly. Half a ladder cell
+/// ([`crate::sensing::LADDER_RESOLUTION`]) lets a document rounded to a tenth of a millimetre
+/// by another tool pass and refuses vertices moved off their members.
+pub const MEMBER_END_TOLERANCE: f64 = 0.5 * crate::sensing::LADDER_RESOLUTION;
+
 /// How well one energy term is satisfied at the end of a solve.
 #[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
 pub struct TermResidual {
@@ -109,7 +118,7 @@ pub struct SoftMode {
     pub vertex_motion: Vec<[f64; 3]>,
     /// The largest change of any band reading (or length reading) per unit of the largest
     /// vertex displacement along the motion, from the model's own readings of the displaced
-    /// geometry ([`crate::measure::measure`]) at plus and minus 1 mm.
+    /// geometry ([`crate::measure`], unchecked) at plus and minus 1 mm.
     pub reading_change_ratio: f64,
     /// How far the largest vertex can move along the motion before any reading changes by
     /// one ladder cell ([`crate::sensing::LADDER_RESOLUTION`]), mm; `None` when no reading
@@ -183,6 +192,89 @@ impl Geometry {
             what: "geometry",
             source,
         })
+    }
+
+    /// Checks the geometry against the scene it claims to be a shape of: as many vertices and
+    /// members as the scene has vertices and edges, every coordinate (vertices and member
+    /// points) finite and within [`crate::scene::MAX_COORDINATE`] of the origin as the scene's
+    /// own, every member with the point count of the scene's T-Module layout, and every
+    /// member's first and last points within [`MEMBER_END_TOLERANCE`] of the centres of its
+    /// edge's first and second vertices. It does not check the anchors (a designed surface
+    /// may lift them; a reconstruction holds them) nor what the bands would read
+    /// ([`crate::measure::measure`] does).
+    pub fn check(&self, scene: &crate::Scene) -> Result<()> {
+        if self.vertices.len() != scene.vertices.len() || self.members.len() != scene.edge_count() {
+            return Err(Error::invalid(
+                "geometry",
+                format!(
+                    "has {} vertices and {} members; the scene has {} vertices and {} edges",
+                    self.vertices.len(),
+                    self.members.len(),
+                    scene.vertices.len(),
+                    scene.edge_count()
+                ),
+            ));
+        }
+        let max = crate::scene::MAX_COORDINATE;
+        let far = |p: &[f64; 3]| p.iter().copied().find(|c| !c.is_finite() || c.abs() > max);
+        for (i, v) in self.vertices.iter().enumerate() {
+            if let Some(c) = far(v) {
+                return Err(Error::invalid(
+                    format!("geometry vertex {i}"),
+                    format!("coordinate {c:?} is not a finite number within {max} m"),
+                ));
+            }
+        }
+        let p = &scene.module;
+        let points = p.layout(p.span_min(), p.span_min()).point_count();
+        let distance = |a: [f64; 3], b: [f64; 3]| {
+            ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
+        };
+        for (e, (m, edge)) in self
+            .members
+            .iter()
+            .zip(scene.topology().edges())
+            .enumerate()
+        {
+            let what = || format!("geometry member {e}");
+            if m.len() != points {
+                return Err(Error::invalid(
+                    what(),
+                    format!(
+                        "has {} points; the scene's T-Module layout has {points}",
+                        m.len()
+                    ),
+                ));
+            }
+            if let Some((k, c)) = m
+                .iter()
+                .enumerate()
+                .find_map(|(k, q)| far(q).map(|c| (k, c)))
+            {
+                return Err(Error::invalid(
+                    format!("geometry member {e} point {k}"),
+                    format!("coordinate {c:?} is not a finite number within {max} m"),
+                ));
+            }
+            let [a, b] = edge.vertices;
+            let ends = [
+                ("first", m[0], a, "first"),
+                ("last", m[m.len() - 1], b, "second"),
+            ];
+            for (end, point, v, which) in ends {
+                let d = distance(point, self.vertices[v]);
+                if d > MEMBER_END_TOLERANCE {
+                    return Err(Error::invalid(
+                        what(),
+                        format!(
+                            "its {end} point {point:?} is {d:.4} m from the centre of vertex {v} {:?}, the edge's {which} vertex, where a member ends (at most {MEMBER_END_TOLERANCE} m off): a geometry of another scene, or its vertices moved?",
+                            self.vertices[v],
+                        ),
+                    ));
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Checks that every coordinate is finite and every member has at least two points.

@@ -4,11 +4,17 @@
 //! the scene's T-Module (same point count), the free spans' arc lengths and in-plane turning
 //! angles give the band extensions. Used to produce the target lengths of a designed shape,
 //! and to test that a reconstruction reproduces the shape its readings came from.
+//!
+//! [`measure`], what the `meshtwin measure` command runs, checks the geometry against the
+//! scene and its readings against what a frame may hold, so that it only writes frames that
+//! [`crate::reconstruct`] reads. The library's own solves measure shapes the modules may not
+//! reach (the inverse solve's fits, clamped afterwards; the softest motion's moved answers)
+//! through `measure_unchecked`, which checks only the counts.
 
 use nalgebra::Vector3;
 
 use crate::error::{Error, Result};
-use crate::frame::Frame;
+use crate::frame::{Frame, reading_problem};
 use crate::geometry::Geometry;
 use crate::module::SegmentKind;
 use crate::scene::{Scene, Sensors};
@@ -49,9 +55,79 @@ fn member_state(points: &[[f64; 3]], kinds: &[SegmentKind], m: V3) -> ([f64; 2],
 }
 
 /// The frame of readings a scene's modules give for `geometry`: band extensions (outer and,
-/// when the scene senses them, inner) on each side. Member polylines must have the point
-/// count of the scene's module layout.
+/// when the scene senses them, inner) on each side.
+///
+/// The geometry is checked against the scene first ([`Geometry::check`]: counts, finite
+/// coordinates within 10 km, the T-Module's point count, each member starting and ending at
+/// its vertex centres within [`crate::geometry::MEMBER_END_TOLERANCE`]), and every reading it
+/// gives against the range a frame may hold (the check [`Frame::check`] makes, shared: a
+/// free span of zero or less, an extension below `-travel` or above twice the travel), so
+/// that the frame returned is one that [`crate::reconstruct`] reads. A shape the modules
+/// cannot reach is an error naming the member, its spans and the module's range; readings
+/// merely outside the module's travel pass, as in a frame.
 pub fn measure(scene: &Scene, geometry: &Geometry) -> Result<Frame> {
+    geometry.check(scene)?;
+    let p = &scene.module;
+    let (frame, spans) = measure_spans(scene, geometry)?;
+    for (e, (r, s)) in frame.edges.iter().zip(spans).enumerate() {
+        let Some(r) = r else { continue };
+        let problem = match s.iter().position(|&s| s <= 0.0) {
+            Some(k) => {
+                let (first, last) = span_points(scene, k);
+                Some(format!(
+                    "its side-{} free span is {} m long (its points {first} to {last} coincide)",
+                    ["a", "b"][k],
+                    s[k],
+                ))
+            }
+            None => reading_problem(r, scene)
+                .map(|m| format!("it measures to readings no frame may hold: {m}")),
+        };
+        if let Some(problem) = problem {
+            return Err(Error::invalid(
+                format!("geometry member {e}"),
+                format!(
+                    "{problem}; its free spans are {:.4} m and {:.4} m, the module's {:.4} to {:.4} m",
+                    s[0],
+                    s[1],
+                    p.span_min(),
+                    p.span_min() + p.travel()
+                ),
+            ));
+        }
+    }
+    Ok(frame)
+}
+
+/// The first and last polyline points of side `k`'s free span in the scene's layout.
+fn span_points(scene: &Scene, k: usize) -> (usize, usize) {
+    let p = &scene.module;
+    let layout = p.layout(p.span_min(), p.span_min());
+    let kind = [SegmentKind::SpanA, SegmentKind::SpanB][k];
+    let first = layout
+        .segments
+        .iter()
+        .position(|s| s.0 == kind)
+        .unwrap_or(0);
+    let last = layout
+        .segments
+        .iter()
+        .rposition(|s| s.0 == kind)
+        .unwrap_or(0);
+    (first, last + 1)
+}
+
+/// [`measure`] without its checks: the readings of any shape with the scene's counts and
+/// point counts (refused otherwise), even one the modules cannot reach (extensions beyond
+/// what a frame may hold, spans of zero, members away from their vertices). For the library's
+/// own solves, which measure shapes on their way (the inverse solve's fits and predictions,
+/// clamped afterwards; the softest motion's moved answers).
+pub(crate) fn measure_unchecked(scene: &Scene, geometry: &Geometry) -> Result<Frame> {
+    measure_spans(scene, geometry).map(|(frame, _)| frame)
+}
+
+/// The readings and each member's free spans (arc lengths of sides a and b).
+fn measure_spans(scene: &Scene, geometry: &Geometry) -> Result<(Frame, Vec<[f64; 2]>)> {
     let topo = scene.topology();
     if geometry.vertices.len() != scene.vertices.len()
         || geometry.members.len() != scene.edge_count()
@@ -75,6 +151,7 @@ pub fn measure(scene: &Scene, geometry: &Geometry) -> Result<Frame> {
         .collect();
     let inner = scene.sensors == Sensors::OuterInner;
     let mut edges = Vec::with_capacity(scene.edge_count());
+    let mut all_spans = Vec::with_capacity(scene.edge_count());
     for (e, edge) in topo.edges().iter().enumerate() {
         let points = &geometry.members[e];
         if points.len() != layout.point_count() {
@@ -113,8 +190,9 @@ pub fn measure(scene: &Scene, geometry: &Geometry) -> Result<Frame> {
         };
         let (spans, turning) = member_state(points, &kinds, m);
         edges.push(Some(Reading::from_state(p, spans, turning, inner)));
+        all_spans.push(spans);
     }
-    Ok(Frame::new(0.0, edges))
+    Ok((Frame::new(0.0, edges), all_spans))
 }
 
 /// A geometry made by displacing the scene's start geometry along its vertex normals by
@@ -167,7 +245,126 @@ pub fn displaced(scene: &Scene, offset: impl Fn([f64; 3]) -> f64) -> Result<Geom
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::generate::{Grid, Sides};
     use crate::module::ModuleParams;
+
+    fn grid(rows: usize, cols: usize) -> Scene {
+        Grid::new(rows, cols, 0.3, Sides::WALL).build().unwrap()
+    }
+
+    fn refused(scene: &Scene, g: &Geometry) -> String {
+        measure(scene, g).unwrap_err().to_string()
+    }
+
+    /// A shape of the scene measures, and the frame it gives is one a frame reader accepts.
+    #[test]
+    fn a_shape_of_the_scene_measures_to_a_readable_frame() {
+        let s = grid(3, 3);
+        let g = displaced(&s, |[x, y, _]| 0.05 * (x * 3.0).sin() * (y * 3.0).sin()).unwrap();
+        let f = measure(&s, &g).unwrap();
+        f.check(&s).unwrap();
+        assert_eq!(f, measure_unchecked(&s, &g).unwrap());
+    }
+
+    /// Members far longer than a T-Module reaches: refused naming the member and its spans,
+    /// with the frame reader's own message for the readings the unchecked path gives.
+    #[test]
+    fn members_beyond_the_module_are_refused_as_the_frame_reader_would() {
+        let s = grid(3, 3);
+        let mut g = displaced(&s, |_| 0.0).unwrap();
+        let scale = |q: &mut [f64; 3]| *q = q.map(|c| 8.0 * c);
+        g.vertices.iter_mut().for_each(scale);
+        g.members.iter_mut().flatten().for_each(scale);
+        let err = refused(&s, &g);
+        assert!(
+            err.starts_with("geometry member 0: it measures to readings no frame may hold: outer band extension 0.53"),
+            "{err}"
+        );
+        assert!(
+            err.contains(
+                "its free spans are 0.5600 m and 0.5600 m, the module's 0.0300 to 0.2000 m"
+            ),
+            "{err}"
+        );
+        // The same check as the frame reader's: the unchecked readings are refused there with
+        // the same words.
+        let frame = measure_unchecked(&s, &g).unwrap();
+        let read = frame.check(&s).unwrap_err().to_string();
+        let words = read.strip_prefix("frame edge 0: ").unwrap();
+        assert!(err.contains(words), "{err}\n{read}");
+        // Merely beyond the module's travel (extensions of 0.25 m): measured, as a frame
+        // holding them passes its reader.
+        let mut g = displaced(&s, |_| 0.0).unwrap();
+        let four = |q: &mut [f64; 3]| *q = q.map(|c| 4.0 * c);
+        g.vertices.iter_mut().for_each(four);
+        g.members.iter_mut().flatten().for_each(four);
+        measure(&s, &g).unwrap().check(&s).unwrap();
+    }
+
+    /// Every point at the origin: zero spans, refused.
+    #[test]
+    fn a_collapsed_geometry_is_refused() {
+        let s = grid(3, 3);
+        let mut g = displaced(&s, |_| 0.0).unwrap();
+        g.vertices.iter_mut().for_each(|q| *q = [0.0; 3]);
+        g.members.iter_mut().flatten().for_each(|q| *q = [0.0; 3]);
+        let err = refused(&s, &g);
+        assert!(
+            err.starts_with(
+                "geometry member 0: its side-a free span is 0 m long (its points 1 to 2 coincide)"
+            ),
+            "{err}"
+        );
+    }
+
+    /// Vertices far away, or off their members' ends; a geometry of another scene with the
+    /// same counts.
+    #[test]
+    fn vertices_are_checked_against_the_members_and_the_scene() {
+        let s = grid(3, 3);
+        let flat = displaced(&s, |_| 0.0).unwrap();
+        let mut g = flat.clone();
+        g.vertices[0] = [1e200, 0.0, 0.0];
+        let err = refused(&s, &g);
+        assert!(
+            err.contains(
+                "geometry vertex 0: coordinate 1e200 is not a finite number within 10000 m"
+            ),
+            "{err}"
+        );
+        let mut g = flat.clone();
+        g.members[3][2] = [0.0, 0.0, 2e4];
+        assert!(refused(&s, &g).contains("geometry member 3 point 2: coordinate 20000"));
+        // Vertex 4 (the centre) moved 5 cm up, its members left where they were: edge 3
+        // (vertices 1-4) is the first member that ends there.
+        let mut g = flat.clone();
+        g.vertices[4][2] += 0.05;
+        let err = refused(&s, &g);
+        assert!(
+            err.starts_with("geometry member 3: its last point [0.3, 0.3")
+                && err.contains("is 0.0500 m from the centre of vertex 4 [0.3, 0.3, 0.05], the edge's second vertex"),
+            "{err}"
+        );
+        // Within the tolerance (a document rounded to 0.1 mm): measured.
+        let mut g = flat.clone();
+        g.vertices[4][2] += 0.9 * crate::geometry::MEMBER_END_TOLERANCE;
+        measure(&s, &g).unwrap();
+        // A 3 x 2 grid has a 2 x 3 grid's counts (6 vertices, 7 edges), not its edges.
+        let (a, b) = (grid(2, 3), grid(3, 2));
+        assert_eq!(
+            (a.vertices.len(), a.edge_count()),
+            (b.vertices.len(), b.edge_count())
+        );
+        let err = refused(&a, &displaced(&b, |_| 0.0).unwrap());
+        assert!(err.contains("from the centre of vertex"), "{err}");
+        // Counts and point counts.
+        let mut g = flat.clone();
+        g.vertices.pop();
+        assert!(refused(&s, &g).contains("has 8 vertices and 12 members"));
+        let mut g = flat;
+        g.members[5].pop();
+        assert!(refused(&s, &g).contains("geometry member 5: has 5 points"));
+    }
 
     /// A member laid out with the turning angles sensing gives reads those angles back, for
     /// the paper's six-point polyline and for refined spans.

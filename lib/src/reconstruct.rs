@@ -693,7 +693,8 @@ impl Reconstructor {
                 }
             }
             let (vertices, members) = split(problem, layouts, nv);
-            crate::measure::measure(&self.scene, &Geometry::of_shape(vertices, members)).ok()
+            crate::measure::measure_unchecked(&self.scene, &Geometry::of_shape(vertices, members))
+                .ok()
         };
         let (plus, minus) = (read(1.0), read(-1.0));
         problem.x = x0;

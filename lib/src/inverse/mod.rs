@@ -14,9 +14,10 @@
 //!    projection (the spread term: vertices keep their share of the surface instead of
 //!    sliding to one side), and, for spans the module cannot lengthen or shorten further,
 //!    their length rows kept at full stiffness at the bound.
-//! 2. *Measure and clamp*: [`crate::measure::measure`] gives the fitted shape's band
-//!    extensions; each side's extension is clamped to the module's travel (the hard length
-//!    bound) and its band differential to what the clamped extension allows.
+//! 2. *Measure and clamp*: [`crate::measure`] gives the fitted shape's band extensions
+//!    (unchecked: the fit may ask for more than the modules reach); each side's extension is
+//!    clamped to the module's travel (the hard length bound) and its band differential to
+//!    what the clamped extension allows.
 //! 3. *Predict*: [`crate::Reconstructor::solve`] of that frame, warm-started from the fit,
 //!    gives the equilibrium the mesh takes: the prediction. Its deviation from the target is
 //!    measured, and the next fit starts from it.
@@ -46,7 +47,7 @@ pub use target::{MeshFormat, TargetMesh};
 use crate::error::{Error, Result};
 use crate::frame::Frame;
 use crate::geometry::Geometry;
-use crate::measure::{displaced, measure};
+use crate::measure::{displaced, measure_unchecked};
 use crate::module::{MemberLayout, SegmentKind};
 use crate::reconstruct::{Options, Reconstructor, Variant};
 use crate::scene::Scene;
@@ -199,7 +200,7 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
     if options.lift_start {
         lift(scene, &bvh, &mut current);
     }
-    let (mut frame, _, mut hard) = clamp(scene, &measure(scene, &current)?);
+    let (mut frame, _, mut hard) = clamp(scene, &measure_unchecked(scene, &current)?);
     let mut fitter = Reconstructor::new(scene.clone());
     let mut predictor = Reconstructor::new(scene.clone());
     let mut best: Option<(f64, Frame, Geometry, Vec<LimitHit>)> = None;
@@ -227,7 +228,7 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
                 "inverse fit"
             );
             let (f, h, hd) = timed(&mut timing.measure, || {
-                measure(scene, &fit).map(|m| clamp(scene, &m))
+                measure_unchecked(scene, &fit).map(|m| clamp(scene, &m))
             })?;
             frame = f;
             hits = h;
@@ -259,7 +260,8 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
                 break;
             }
             let (corrected, h, hd) = timed(&mut timing.measure, || {
-                measure(scene, &predicted).map(|got| clamp(scene, &correct(&frame, &aim, &got)))
+                measure_unchecked(scene, &predicted)
+                    .map(|got| clamp(scene, &correct(&frame, &aim, &got)))
             })?;
             let (next, next_dev) = predict(
                 &mut predictor,

@@ -1,4 +1,6 @@
-//! `meshtwin measure`: the band readings a geometry gives (geometry to frame).
+//! `meshtwin measure`: the band readings a geometry gives (geometry to frame). The library's
+//! checked `measure` refuses a geometry that is not of the scene or that measures to readings
+//! no frame may hold, naming the member or vertex; nothing is written then.
 
 use std::path::PathBuf;
 
@@ -15,7 +17,7 @@ pub struct MeasureArgs {
     /// The scene (meshtwin/scene@1).
     #[arg(long)]
     pub scene: PathBuf,
-    /// The geometry (meshtwin/geometry@1), with the scene's T-Module layout.
+    /// The geometry (meshtwin/geometry@1): one of the scene's shapes, with its T-Module layout.
     #[arg(long)]
     pub geometry: PathBuf,
     /// Where to write the frame (meshtwin/frame@1), atomically.
