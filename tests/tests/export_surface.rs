@@ -92,6 +92,15 @@ fn export_surface_grid_net_is_one_bspline_equal_to_the_patches() {
     let grid = surface.grid().expect("the sample net is a grid");
     assert_eq!((grid.width, grid.height), (4, 3));
     let net = surface.grid_bspline(&grid).unwrap();
+    let size = surface.grid_bspline_size(&grid).unwrap();
+    assert_eq!(size.count_u * size.count_v, net.count_u * net.count_v);
+    assert!(size.fits(), "{size:?}");
+    println!(
+        "whole-net control points {} = {:.2} times the patches' {}",
+        size.control_points(),
+        size.control_points() as f64 / size.patch_control_points as f64,
+        size.patch_control_points
+    );
     let mut seed = 11u64;
     let mut worst: f64 = 0.0;
     for _ in 0..5000 {

@@ -9,6 +9,7 @@ use std::path::{Path, PathBuf};
 use std::process::Command;
 
 use meshtwin::export::{IgesOptions, write_glb, write_iges, write_obj, write_stl};
+use meshtwin::surface::NetSurface;
 use serde_json::{Value, json};
 
 mod export_common;
@@ -112,8 +113,10 @@ fn export_iges_reread_by_opencascade_matches_our_surface() {
     let (s, surface, _) = built();
     let curves = surface.member_bsplines();
     let patches = surface.patch_bsplines().unwrap();
-    let grid = surface.grid().expect("the sample net is a 4 x 3 grid");
-    let net = surface.grid_bspline(&grid).unwrap();
+    // The export's own choice: the sample net's exact surface is within the size budget.
+    let NetSurface::Built { grid, surface: net } = surface.net_bspline().unwrap() else {
+        panic!("the sample net's whole-net surface is left out");
+    };
     let dir = tempfile::tempdir().unwrap();
     let iges = dir.path().join("net.igs");
     let mut out = Vec::new();

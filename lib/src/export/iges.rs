@@ -342,16 +342,19 @@ mod tests {
     use super::*;
     use crate::export::tests::sample;
 
+    fn options() -> IgesOptions {
+        IgesOptions {
+            timestamp: SystemTime::UNIX_EPOCH + std::time::Duration::from_secs(1_797_091_697),
+            ..IgesOptions::default()
+        }
+    }
+
     fn file() -> (String, usize, usize) {
         let (_, _, surface) = sample();
         let curves = surface.member_bsplines();
         let patches = surface.patch_bsplines().unwrap();
         let mut out = Vec::new();
-        let options = IgesOptions {
-            timestamp: SystemTime::UNIX_EPOCH + std::time::Duration::from_secs(1_797_091_697),
-            ..IgesOptions::default()
-        };
-        write_iges(&mut out, &curves, &patches, None, &options).unwrap();
+        write_iges(&mut out, &curves, &patches, None, &options()).unwrap();
         (String::from_utf8(out).unwrap(), curves.len(), patches.len())
     }
 
@@ -426,6 +429,46 @@ mod tests {
             let s = real(x);
             assert!(s.contains('.') && s.contains('E'), "{s}");
             assert_eq!(s.parse::<f64>().unwrap(), x);
+        }
+    }
+
+    /// Parameter Data lines per entity label (`MEMBER`, `PATCH`, `NET`) of an IGES file.
+    fn lines_per_label(text: &str) -> std::collections::BTreeMap<String, usize> {
+        let d: Vec<&str> = text.lines().filter(|l| l.as_bytes()[72] == b'D').collect();
+        let mut out = std::collections::BTreeMap::new();
+        for l in text.lines().filter(|l| l.as_bytes()[72] == b'P') {
+            let de: usize = l[65..72].trim().parse().unwrap();
+            let label = d[de][56..64].trim().to_string();
+            *out.entry(label).or_insert(0) += 1;
+        }
+        out
+    }
+
+    #[test]
+    fn the_net_entity_grows_linearly_with_the_faces() {
+        use crate::surface::tests::square_net as net;
+        let mut lines = Vec::new();
+        for n in [6, 12] {
+            for flat in [false, true] {
+                let s = net(n, flat);
+                let patches = s.patch_bsplines().unwrap();
+                let whole = s.net_bspline().unwrap();
+                let mut out = Vec::new();
+                let curves = s.member_bsplines();
+                write_iges(&mut out, &curves, &patches, whole.surface(), &options()).unwrap();
+                let per = lines_per_label(&String::from_utf8(out).unwrap());
+                let (patch, whole) = (per["PATCH"], per.get("NET").copied().unwrap_or(0));
+                // The curved nets' exact surface is over budget and left out; the flat ones'
+                // is written, at most twice the patches.
+                assert_eq!(whole == 0, !flat, "{n} x {n}, flat {flat}: {per:?}");
+                assert!(whole <= 2 * patch, "{n} x {n}, flat {flat}: {per:?}");
+                lines.push(per.values().sum::<usize>());
+            }
+        }
+        // Four times the faces, about four times the lines (members, patches, net).
+        for k in 0..2 {
+            let ratio = lines[k + 2] as f64 / lines[k] as f64;
+            assert!((3.5..4.5).contains(&ratio), "{lines:?}");
         }
     }
 }

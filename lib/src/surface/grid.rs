@@ -159,12 +159,13 @@ impl Surface {
         if forward { c.clone() } else { c.reversed() }
     }
 
-    /// One bicubic B-spline surface over the whole grid, on `[0, width] x [0, height]`: cell
-    /// (i, j) is `[i, i + 1] x [j, j + 1]`, equal there to the cell's Coons patch. Columns of
-    /// cells share one u knot vector (and rows one v knot vector), merged from all their
-    /// member curves; knots of multiplicity 3 at the cell boundaries make the joins C0, as the
-    /// patches are.
-    pub fn grid_bspline(&self, grid: &Grid) -> Result<BSplineSurface> {
+    /// The knot vectors the whole-net surface needs and the cells' patches in the grid's
+    /// frame. A column's u knots are the union of the knots of all its horizontal members
+    /// (a tensor product has one u knot vector for every v), so on a curved net, whose
+    /// members' chord-length knots differ from row to row, each column carries every row's
+    /// knots: the net has about `(width (height + 1) m) x (height (width + 1) m)` control
+    /// points for `m` inner knots per member, quadratic in the number of faces.
+    fn grid_layout(&self, grid: &Grid) -> Result<GridLayout> {
         let (w, h) = (grid.width, grid.height);
         if grid.cells.len() != w * h || w == 0 || h == 0 {
             return Err(Error::invalid(
@@ -175,7 +176,7 @@ impl Surface {
         // Merged knots per column (from its horizontal curves) and per row (vertical curves).
         let mut column_knots = vec![Vec::new(); w];
         let mut row_knots = vec![Vec::new(); h];
-        let mut cell_patches = Vec::with_capacity(w * h);
+        let mut patches = Vec::with_capacity(w * h);
         for (j, row) in row_knots.iter_mut().enumerate() {
             for (i, column) in column_knots.iter_mut().enumerate() {
                 let patch = CoonsPatch {
@@ -185,14 +186,164 @@ impl Surface {
                     left: self.cell_curve(grid, i, j, 3),
                 };
                 for c in [&patch.bottom, &patch.top] {
-                    *column = merge_knots(column, &c.to_bspline().knots);
+                    *column = merge_knots(column, &knots(c));
                 }
                 for c in [&patch.left, &patch.right] {
-                    *row = merge_knots(row, &c.to_bspline().knots);
+                    *row = merge_knots(row, &knots(c));
                 }
-                cell_patches.push(patch);
+                patches.push(patch);
             }
         }
+        // The patches as written (`Surface::patch_bsplines`, in their faces' own frames).
+        let patch_control_points = self
+            .patches
+            .iter()
+            .map(|p| {
+                let u = merge_knots(&knots(&p.bottom), &knots(&p.top));
+                let v = merge_knots(&knots(&p.left), &knots(&p.right));
+                (u.len() - 4) * (v.len() - 4)
+            })
+            .sum();
+        Ok(GridLayout {
+            column_knots,
+            row_knots,
+            patches,
+            patch_control_points,
+        })
+    }
+
+    /// The size of [`Surface::grid_bspline`]'s surface against the patches', found from the
+    /// knot vectors alone (without building either).
+    pub fn grid_bspline_size(&self, grid: &Grid) -> Result<NetSize> {
+        Ok(self.grid_layout(grid)?.size())
+    }
+
+    /// The whole-net surface when the faces form a grid and its exact form stays within
+    /// [`NET_BUDGET`] times the patches' control points; otherwise why it is left out.
+    pub fn net_bspline(&self) -> Result<NetSurface> {
+        let Some(grid) = self.grid() else {
+            return Ok(NetSurface::NotAGrid);
+        };
+        let layout = self.grid_layout(&grid)?;
+        let size = layout.size();
+        if !size.fits() {
+            return Ok(NetSurface::TooLarge { grid, size });
+        }
+        let surface = layout.build()?;
+        Ok(NetSurface::Built { grid, surface })
+    }
+
+    /// One bicubic B-spline surface over the whole grid, on `[0, width] x [0, height]`: cell
+    /// (i, j) is `[i, i + 1] x [j, j + 1]`, equal there to the cell's Coons patch. Columns of
+    /// cells share one u knot vector (and rows one v knot vector), merged from all their
+    /// member curves; knots of multiplicity 3 at the cell boundaries make the joins C0, as the
+    /// patches are.
+    ///
+    /// Exact, but on a curved net its size grows with the square of the number of faces
+    /// (see [`NetSize`]); [`Surface::net_bspline`] builds it only within a budget.
+    pub fn grid_bspline(&self, grid: &Grid) -> Result<BSplineSurface> {
+        self.grid_layout(grid)?.build()
+    }
+}
+
+/// How many times the per-face patches' control points (all faces together) the whole-net
+/// surface may hold before [`Surface::net_bspline`] leaves it out. A flat or evenly curved
+/// net, whose members' knots agree from row to row, needs about as many as the patches; the
+/// sample net of the export tests (4 x 3 cells, curved) needs 3.1 times; an 11 x 11 cell
+/// dome 18 times, a 29 x 29 cell dome 105 times (`docs/export.md`).
+pub const NET_BUDGET: usize = 4;
+
+/// The size of a grid's exact whole-net surface against its patches'.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub struct NetSize {
+    /// Control points along the net's u direction.
+    pub count_u: usize,
+    /// Control points along v.
+    pub count_v: usize,
+    /// Control points of all the per-face patches together.
+    pub patch_control_points: usize,
+}
+
+impl NetSize {
+    /// Control points of the whole-net surface.
+    pub fn control_points(&self) -> usize {
+        self.count_u * self.count_v
+    }
+
+    /// The most control points the whole-net surface may have: [`NET_BUDGET`] times the
+    /// patches'.
+    pub fn budget(&self) -> usize {
+        NET_BUDGET * self.patch_control_points
+    }
+
+    /// Whether the whole-net surface stays within its budget.
+    pub fn fits(&self) -> bool {
+        self.control_points() <= self.budget()
+    }
+}
+
+/// The one surface over a whole net, or why there is none.
+#[derive(Clone, Debug)]
+pub enum NetSurface {
+    /// The faces form a grid and its exact surface fits the budget.
+    Built {
+        /// The faces' layout.
+        grid: Grid,
+        /// The surface on `[0, width] x [0, height]`.
+        surface: BSplineSurface,
+    },
+    /// The faces do not form one rectangular grid (an L shape, a cylinder, a hole).
+    NotAGrid,
+    /// The faces form a grid but its exact surface would exceed [`NetSize::budget`].
+    TooLarge {
+        /// The faces' layout.
+        grid: Grid,
+        /// What the surface would have needed.
+        size: NetSize,
+    },
+}
+
+impl NetSurface {
+    /// The surface, when built.
+    pub fn surface(&self) -> Option<&BSplineSurface> {
+        match self {
+            NetSurface::Built { surface, .. } => Some(surface),
+            _ => None,
+        }
+    }
+}
+
+/// The clamped knot vector of a member spline's exact B-spline form.
+fn knots(c: &NaturalSpline) -> Vec<f64> {
+    let b = c.breaks();
+    let mut k = vec![0.0; 4];
+    k.extend_from_slice(&b[1..b.len() - 1]);
+    k.extend_from_slice(&[1.0; 4]);
+    k
+}
+
+/// A grid's merged knot vectors and its cells' patches, cell (i, j) at `j * width + i`.
+struct GridLayout {
+    column_knots: Vec<Vec<f64>>,
+    row_knots: Vec<Vec<f64>>,
+    patches: Vec<CoonsPatch>,
+    patch_control_points: usize,
+}
+
+impl GridLayout {
+    fn size(&self) -> NetSize {
+        let count = |k: &[Vec<f64>]| k.iter().map(|k| k.len() - 4).sum::<usize>() + 1 - k.len();
+        NetSize {
+            count_u: count(&self.column_knots),
+            count_v: count(&self.row_knots),
+            patch_control_points: self.patch_control_points,
+        }
+    }
+
+    fn build(&self) -> Result<BSplineSurface> {
+        let (w, h) = (self.column_knots.len(), self.row_knots.len());
+        let (column_knots, row_knots) = (&self.column_knots, &self.row_knots);
+        let cell_patches = &self.patches;
         let counts_u: Vec<usize> = column_knots.iter().map(|k| k.len() - 4).collect();
         let counts_v: Vec<usize> = row_knots.iter().map(|k| k.len() - 4).collect();
         let count_u = counts_u.iter().sum::<usize>() - (w - 1);
@@ -239,8 +390,8 @@ impl Surface {
         let surface = BSplineSurface {
             degree_u: 3,
             degree_v: 3,
-            knots_u: joined(&column_knots),
-            knots_v: joined(&row_knots),
+            knots_u: joined(column_knots),
+            knots_v: joined(row_knots),
             count_u,
             count_v,
             control,
@@ -254,7 +405,7 @@ impl Surface {
 mod tests {
     use super::*;
     use crate::surface::Net;
-    use crate::surface::tests::grid_net;
+    use crate::surface::tests::{grid_net, square_net as net};
     use crate::surface::vec3::dist;
 
     #[test]
@@ -309,5 +460,65 @@ mod tests {
         let s = Surface::build(&g.net()).unwrap();
         let grid = s.grid().unwrap();
         assert_eq!((grid.width, grid.height), (2, 2));
+    }
+
+    #[test]
+    fn the_net_size_is_the_built_surfaces_and_the_patches() {
+        for flat in [false, true] {
+            let s = net(3, flat);
+            let grid = s.grid().unwrap();
+            let size = s.grid_bspline_size(&grid).unwrap();
+            let b = s.grid_bspline(&grid).unwrap();
+            assert_eq!((size.count_u, size.count_v), (b.count_u, b.count_v));
+            let patches: usize = s
+                .patch_bsplines()
+                .unwrap()
+                .iter()
+                .map(|p| p.count_u * p.count_v)
+                .sum();
+            assert_eq!(size.patch_control_points, patches);
+        }
+    }
+
+    #[test]
+    fn the_whole_net_surface_stays_linear_in_the_faces() {
+        let size = |s: &Surface| s.grid_bspline_size(&s.grid().unwrap()).unwrap();
+        let (curved6, curved12) = (size(&net(6, false)), size(&net(12, false)));
+        // Exact, a curved net's surface grows with the square of the faces (each column
+        // carries every row's knots) while the patches grow with the faces.
+        let ratio = |a: usize, b: usize| b as f64 / a as f64;
+        let patches = ratio(curved6.patch_control_points, curved12.patch_control_points);
+        assert!((3.9..4.1).contains(&patches), "{patches}");
+        let exact = ratio(curved6.control_points(), curved12.control_points());
+        assert!(exact > 12.0, "{exact}");
+        assert!(!curved12.fits());
+        // So it is left out where it would pass the budget ...
+        for n in [6, 12] {
+            match net(n, false).net_bspline().unwrap() {
+                NetSurface::TooLarge { size, grid } => {
+                    assert_eq!((grid.width, grid.height), (n, n));
+                    assert!(size.control_points() > NET_BUDGET * size.patch_control_points);
+                }
+                other => panic!("{n} x {n} curved: {other:?}"),
+            }
+        }
+        // ... and kept where the rows' knots agree (up to rounding, as reversed members'
+        // 1 - t): about the patches' size, linear.
+        let mut built = Vec::new();
+        for n in [6, 12] {
+            let s = net(n, true);
+            let NetSurface::Built { grid, surface } = s.net_bspline().unwrap() else {
+                panic!("{n} x {n} flat: no net surface");
+            };
+            let size = s.grid_bspline_size(&grid).unwrap();
+            assert!(
+                size.control_points() <= 2 * size.patch_control_points,
+                "{size:?}"
+            );
+            assert_eq!(surface, s.grid_bspline(&grid).unwrap());
+            built.push(surface.count_u * surface.count_v);
+        }
+        let flat = ratio(built[0], built[1]);
+        assert!((3.5..4.5).contains(&flat), "{flat}");
     }
 }

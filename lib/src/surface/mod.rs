@@ -16,7 +16,7 @@ use std::collections::HashMap;
 
 pub use bspline::{BSplineCurve, BSplineSurface, merge_knots};
 pub use coons::CoonsPatch;
-pub use grid::{Grid, GridCell};
+pub use grid::{Grid, GridCell, NET_BUDGET, NetSize, NetSurface};
 pub use spline::{DUPLICATE_POINT_TOLERANCE, NaturalSpline};
 pub use tessellate::TriMesh;
 
@@ -307,6 +307,16 @@ pub(crate) mod tests {
             faces,
             members,
         }
+    }
+
+    /// An `n` x `n` test net, curved or flattened (z = 0: every row's members then
+    /// have the same chord-length knots).
+    pub(crate) fn square_net(n: usize, flat: bool) -> Surface {
+        let mut g = grid_net(n, n, 6);
+        if flat {
+            g.members.iter_mut().flatten().for_each(|p| p[2] = 0.0);
+        }
+        Surface::build(&g.net()).unwrap()
     }
 
     impl GridNet {

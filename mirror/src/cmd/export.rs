@@ -10,7 +10,9 @@ use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
 use meshtwin::Geometry;
 use meshtwin::export::{IgesOptions, write_glb, write_iges, write_obj, write_stl};
-use meshtwin::surface::{BSplineCurve, NaturalSpline, Net, Surface, TriMesh};
+use meshtwin::surface::{
+    BSplineCurve, NET_BUDGET, NaturalSpline, Net, NetSurface, Surface, TriMesh,
+};
 
 use crate::cmd::atomic::write_atomic;
 
@@ -196,6 +198,7 @@ pub fn run(args: &ExportArgs) -> Result<()> {
         .map(|n| n.to_string_lossy().into_owned())
         .unwrap_or_default();
     let mut triangles = 0;
+    let mut net_note = "";
     match format {
         Format::Obj | Format::Glb | Format::Stl => {
             let mesh = model.mesh(args.density)?;
@@ -218,18 +221,39 @@ pub fn run(args: &ExportArgs) -> Result<()> {
                 Some(s) => s.patch_bsplines()?,
                 None => Vec::new(),
             };
-            // A net whose faces form a rectangular grid also gets one surface over it all.
-            let net = match model.surface.as_ref().and_then(|s| Some((s, s.grid()?))) {
-                Some((s, grid)) => Some(s.grid_bspline(&grid)?),
-                None => None,
+            // A net whose faces form a rectangular grid also gets one surface over it all,
+            // unless its exact form would be far larger than the patches (a curved net).
+            let net = match &model.surface {
+                Some(s) => s.net_bspline()?,
+                None => NetSurface::NotAGrid,
             };
+            if let NetSurface::TooLarge { grid, size } = &net {
+                let note = format!(
+                    "the whole-net surface (level 3, NET) is left out: over this {} x {} grid, \
+                     whose members' knots differ from row to row, it would need {} control \
+                     points, more than {} times the patches' {}; the patches (level 2) hold \
+                     the same surface",
+                    grid.width,
+                    grid.height,
+                    size.control_points(),
+                    NET_BUDGET,
+                    size.patch_control_points
+                );
+                eprintln!("warning: {note}");
+            }
+            net_note = match &net {
+                NetSurface::Built { .. } => ", the whole-net surface",
+                NetSurface::TooLarge { .. } => ", no whole-net surface (too large)",
+                NetSurface::NotAGrid => "",
+            };
+            let net = net.surface();
             let options = IgesOptions {
                 file_name,
                 timestamp: SystemTime::now(),
                 ..IgesOptions::default()
             };
             write_atomic(&args.out, |w| {
-                Ok(write_iges(w, &curves, &patches, net.as_ref(), &options)?)
+                Ok(write_iges(w, &curves, &patches, net, &options)?)
             })?;
         }
     }
@@ -243,7 +267,7 @@ pub fn run(args: &ExportArgs) -> Result<()> {
         "exported"
     );
     println!(
-        "wrote {} ({format:?}): {} members, {faces} patches, {triangles} triangles",
+        "wrote {} ({format:?}): {} members, {faces} patches, {triangles} triangles{net_note}",
         args.out.display(),
         model.members.len()
     );
