@@ -62,7 +62,7 @@ impl NaturalSpline {
         let mut breaks: Vec<f64> = t.iter().map(|x| x / total).collect();
         breaks[n] = 1.0;
         let h: Vec<f64> = (0..n).map(|i| breaks[i + 1] - breaks[i]).collect();
-        if let Some(i) = h.iter().position(|&x| !(x > 0.0)) {
+        if let Some(i) = h.iter().position(|&x| x.is_nan() || x <= 0.0) {
             return Err(Error::invalid(
                 format!("{what} point {}", i + 1),
                 "parameter interval collapsed (points too close for chord-length parameters)",

@@ -42,10 +42,10 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
     });
     let mut out = std::io::stdout().lock();
     for (frame, due) in rec.frames.iter().zip(due) {
-        if !args.fast {
-            if let Some(wait) = Duration::from_secs_f64(due).checked_sub(started.elapsed()) {
-                std::thread::sleep(wait);
-            }
+        if !args.fast
+            && let Some(wait) = Duration::from_secs_f64(due).checked_sub(started.elapsed())
+        {
+            std::thread::sleep(wait);
         }
         frame.write(&mut out)?;
         writeln!(out)?;
