@@ -51,12 +51,8 @@ pub fn check_distinct(paths: &[&Path]) -> Result<()> {
         .iter()
         .map(|path| {
             let target = resolve(path)?;
-            let dir = match target.parent() {
-                Some(p) if !p.as_os_str().is_empty() => p,
-                _ => Path::new("."),
-            };
             // Compared by the directory's canonical form where it exists.
-            Ok(fs::canonicalize(dir)
+            Ok(fs::canonicalize(dir_of(&target))
                 .map(|d| d.join(target.file_name().unwrap_or_default()))
                 .unwrap_or(target))
         })
@@ -117,10 +113,7 @@ where
             return Ok(Staged::Written);
         }
     }
-    let dir = match target.parent() {
-        Some(p) if !p.as_os_str().is_empty() => p,
-        _ => Path::new("."),
-    };
+    let dir = dir_of(&target);
     let file_name = target
         .file_name()
         .with_context(|| format!("output path {} has no file name", path.display()))?;
@@ -182,6 +175,14 @@ fn resolve(path: &Path) -> Result<PathBuf> {
         "output path {} is a chain of more than 40 symbolic links (a loop?)",
         path.display()
     )
+}
+
+/// The directory a file `target` is in (`.` for a bare file name).
+fn dir_of(target: &Path) -> &Path {
+    match target.parent() {
+        Some(p) if !p.as_os_str().is_empty() => p,
+        _ => Path::new("."),
+    }
 }
 
 /// Writes to a path that is not a regular file (a device or a pipe) directly.
