@@ -203,18 +203,7 @@ impl Geometry {
     /// may lift them; a reconstruction holds them) nor what the bands would read
     /// ([`crate::measure::measure`] does).
     pub fn check(&self, scene: &crate::Scene) -> Result<()> {
-        if self.vertices.len() != scene.vertices.len() || self.members.len() != scene.edge_count() {
-            return Err(Error::invalid(
-                "geometry",
-                format!(
-                    "has {} vertices and {} members; the scene has {} vertices and {} edges",
-                    self.vertices.len(),
-                    self.members.len(),
-                    scene.vertices.len(),
-                    scene.edge_count()
-                ),
-            ));
-        }
+        self.check_layout(scene)?;
         let max = crate::scene::MAX_COORDINATE;
         let far = |p: &[f64; 3]| p.iter().copied().find(|c| !c.is_finite() || c.abs() > max);
         for (i, v) in self.vertices.iter().enumerate() {
@@ -225,8 +214,6 @@ impl Geometry {
                 ));
             }
         }
-        let p = &scene.module;
-        let points = p.layout(p.span_min(), p.span_min()).point_count();
         let distance = |a: [f64; 3], b: [f64; 3]| {
             ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
         };
@@ -237,15 +224,6 @@ impl Geometry {
             .enumerate()
         {
             let what = || format!("geometry member {e}");
-            if m.len() != points {
-                return Err(Error::invalid(
-                    what(),
-                    format!(
-                        "has {} points; the scene's T-Module layout has {points}",
-                        m.len()
-                    ),
-                ));
-            }
             if let Some((k, c)) = m
                 .iter()
                 .enumerate()
@@ -273,6 +251,41 @@ impl Geometry {
                     ));
                 }
             }
+        }
+        Ok(())
+    }
+
+    /// The part of [`Geometry::check`] every reading of a geometry needs: as many vertices and
+    /// members as the scene has vertices and edges, and every member with the point count of
+    /// the scene's T-Module layout.
+    pub(crate) fn check_layout(&self, scene: &crate::Scene) -> Result<()> {
+        if self.vertices.len() != scene.vertices.len() || self.members.len() != scene.edge_count() {
+            return Err(Error::invalid(
+                "geometry",
+                format!(
+                    "has {} vertices and {} members; the scene has {} vertices and {} edges",
+                    self.vertices.len(),
+                    self.members.len(),
+                    scene.vertices.len(),
+                    scene.edge_count()
+                ),
+            ));
+        }
+        let p = &scene.module;
+        let points = p.layout(p.span_min(), p.span_min()).point_count();
+        if let Some((e, m)) = self
+            .members
+            .iter()
+            .enumerate()
+            .find(|(_, m)| m.len() != points)
+        {
+            return Err(Error::invalid(
+                format!("geometry member {e}"),
+                format!(
+                    "has {} points; the scene's T-Module layout has {points}",
+                    m.len()
+                ),
+            ));
         }
         Ok(())
     }

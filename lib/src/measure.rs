@@ -128,21 +128,8 @@ pub(crate) fn measure_unchecked(scene: &Scene, geometry: &Geometry) -> Result<Fr
 
 /// The readings and each member's free spans (arc lengths of sides a and b).
 fn measure_spans(scene: &Scene, geometry: &Geometry) -> Result<(Frame, Vec<[f64; 2]>)> {
+    geometry.check_layout(scene)?;
     let topo = scene.topology();
-    if geometry.vertices.len() != scene.vertices.len()
-        || geometry.members.len() != scene.edge_count()
-    {
-        return Err(Error::invalid(
-            "geometry",
-            format!(
-                "has {} vertices and {} members; the scene has {} and {}",
-                geometry.vertices.len(),
-                geometry.members.len(),
-                scene.vertices.len(),
-                scene.edge_count()
-            ),
-        ));
-    }
     let p = &scene.module;
     let layout = p.layout(p.span_min(), p.span_min());
     let kinds: Vec<SegmentKind> = layout.segments.iter().map(|s| s.0).collect();
@@ -154,16 +141,6 @@ fn measure_spans(scene: &Scene, geometry: &Geometry) -> Result<(Frame, Vec<[f64;
     let mut all_spans = Vec::with_capacity(scene.edge_count());
     for (e, edge) in topo.edges().iter().enumerate() {
         let points = &geometry.members[e];
-        if points.len() != layout.point_count() {
-            return Err(Error::invalid(
-                format!("geometry member {e}"),
-                format!(
-                    "has {} points; the scene's T-Module layout has {}",
-                    points.len(),
-                    layout.point_count()
-                ),
-            ));
-        }
         let [a, b] = edge.vertices;
         let chord = v3(points[points.len() - 1]) - v3(points[0]);
         let n = normals[a].map(v3).unwrap_or_default() + normals[b].map(v3).unwrap_or_default();
