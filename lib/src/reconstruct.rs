@@ -982,6 +982,8 @@ impl Reconstructor {
         let topo = self.scene.topology().clone();
         let mut prob = self.base_problem(vertices);
         prob.differentiate_frames = options.frames == Frames::Linked;
+        // A member read longer than its chord may start straight, at a saddle: it bows out.
+        prob.leave_saddles = true;
         let length = prob.term("length");
         let mut attach: Vec<Vec<usize>> = vec![Vec::new(); vertices.len()];
         let mut members_particles: Vec<Vec<usize>> = Vec::with_capacity(topo.edges().len());

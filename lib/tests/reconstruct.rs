@@ -485,3 +485,37 @@ fn options_no_solve_can_run_with_are_refused() {
     }
     assert!(reconstruct(&scene, &frame, &Options::default()).is_ok());
 }
+
+/// A T-Module between two anchored cylinders 0.30 m apart whose bands both read straight and
+/// 1 cm longer than the anchors leave room for. Lying straight, as the refinement starts it,
+/// its rigid parts are compressed and nothing pulls it to either side: a saddle, which the
+/// solver used to certify with the lengths unmet. It bows out instead and meets them.
+#[test]
+fn a_member_read_longer_than_its_anchors_allow_bows_out_and_meets_its_lengths() {
+    let scene = Scene::new(
+        vec![[0.0, 0.0, 0.0], [0.30, 0.0, 0.0]],
+        Some(&[[0, 1]]),
+        &[],
+        vec![0, 1],
+        Sensors::OuterInner,
+        meshtwin::ModuleParams::default(),
+    )
+    .unwrap();
+    let frame = lengths(&scene, |_| 0.31);
+    let g = reconstruct(&scene, &frame, &tight()).unwrap();
+    assert!(g.converged, "{:?}", g.warnings);
+    assert!(
+        g.residuals.max_length_error < 1e-4,
+        "length error {} m: {:?}",
+        g.residuals.max_length_error,
+        g.warnings
+    );
+    assert!(g.warnings.is_empty(), "{:?}", g.warnings);
+    // Off its chord (the x axis) by centimetres: a 31 cm arc over a 30 cm chord rises about
+    // 3.4 cm as a circular arc would.
+    let rise = g.members[0]
+        .iter()
+        .map(|p| (p[1] * p[1] + p[2] * p[2]).sqrt())
+        .fold(0.0, f64::max);
+    assert!(rise > 0.01, "rise {rise} m");
+}

@@ -153,6 +153,10 @@ pub(crate) struct Problem {
     /// curvature (gravity on the members' weight, [`crate::reconstruct::Gravity`]). Fixed
     /// particles' loads only add a constant and are skipped.
     pub loads: Vec<(usize, [f64; 3])>,
+    /// Whether the fast solver leaves a saddle it would certify (`escape.rs`): set for the
+    /// refinement, whose members can bow, and not for the coarse pass, whose chords are the
+    /// straight members' estimates and whose saddle lies nearer the shape than its minima.
+    pub leave_saddles: bool,
     /// The stiff rows' shifts at the end of a solve (`w r / c` of the physical problem), one
     /// per row (zero for the others), for the next frame's [`Problem::warm_shift`].
     pub final_shift: Vec<f64>,

@@ -6,7 +6,10 @@
 //! Cholesky. The damping follows Nielsen's rule: it shrinks after good steps and grows
 //! (doubling its growth) after rejected ones. A trust radius caps every particle's move: it
 //! grows after a well-predicted step and shrinks after a rejected or poorly predicted one.
+//! A certificate taken where the full matrix is indefinite is first checked for a saddle of
+//! compressed members, which is left (`escape.rs`).
 
+use super::escape;
 use super::eval::Problem;
 use super::normal::NormalEquations;
 use super::secant::Secant;
@@ -28,6 +31,10 @@ const MAX_CORRECTIONS: usize = 16;
 /// another to follow. At 0.05 every scene measured took within two iterations of these, and
 /// the 10 224-module net no less time.
 const KEEP_CORRECTING: f64 = 0.1;
+
+/// Saddles one solve leaves at most ([`escape::leave_saddle`]): each is left for a lower
+/// energy, so a solve cannot come back to one, and the bound only stops a long cascade.
+const MAX_ESCAPES: usize = 8;
 
 /// Largest damping before the solve gives up on the current point.
 const MAX_LAMBDA: f64 = 1e16;
@@ -101,6 +108,8 @@ pub(crate) fn solve(
     let mut hold = 0u32;
     // Whether the step being tried is at a length the radius has just grown to.
     let mut testing_growth = false;
+    // Saddles left so far.
+    let mut escapes = 0;
     while iterations < limits.max_iterations {
         iterations += 1;
         if !assembled {
@@ -112,9 +121,12 @@ pub(crate) fn solve(
             assembled = true;
         }
         let damping = if certifying { 0.0 } else { lambda };
+        // Whether the step comes from the tension-only matrix (the full one did not factor).
+        let mut indefinite = false;
         let step = match normal.solve_step(damping) {
             Some(step) => Some(step),
             None => {
+                indefinite = true;
                 if !evaluated {
                     p.evaluate(true);
                     evaluated = true;
@@ -137,6 +149,27 @@ pub(crate) fn solve(
         if certifying {
             certifying = false;
             if full_norm < limits.tolerance {
+                // At a point where the full matrix is indefinite the small step may be a
+                // saddle's (compressed members that would bow): left along its negative
+                // curvature when the energy falls there, and the solve goes on.
+                if p.leave_saddles
+                    && indefinite
+                    && escapes < MAX_ESCAPES
+                    && escape::leave_saddle(p, normal, energy).is_some()
+                {
+                    escapes += 1;
+                    p.refresh_frozen();
+                    p.evaluate(true);
+                    evaluated = true;
+                    assembled = false;
+                    energy = p.energy();
+                    lambda = 1e-6;
+                    nu = 2.0;
+                    radius = cap;
+                    hold = 0;
+                    testing_growth = false;
+                    continue;
+                }
                 // The undamped step at this point, computed as the certificate computes it
                 // (full Hessian, else its tension-only part), is below the tolerance: it is
                 // the certificate, and no step is taken.

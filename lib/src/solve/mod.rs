@@ -17,6 +17,7 @@
 //! that stops early for its budget reports `converged = false` with its residuals.
 
 mod dr;
+mod escape;
 mod eval;
 pub mod export;
 mod factor;
