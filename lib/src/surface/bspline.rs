@@ -150,7 +150,15 @@ impl BSplineCurve {
     }
 
     /// The point at `t`, clamped to the parameter range.
+    ///
+    /// # Panics
+    ///
+    /// When the curve's shape is not one [`BSplineCurve::validate`] accepts: no control
+    /// points beyond the degree, a knot count other than `control.len() + degree + 1`, or an
+    /// empty or non-finite parameter range (the library's own curves always pass; one built by
+    /// hand should be validated first, which also checks every knot and control point).
     pub fn eval(&self, t: f64) -> [f64; 3] {
+        assert_evaluable(&self.knots, self.degree, self.control.len(), "curve");
         de_boor(&self.knots, self.degree, self.control.len(), t, |i| {
             self.control[i]
         })
@@ -179,6 +187,29 @@ impl BSplineCurve {
             control: self.control.iter().rev().copied().collect(),
         }
     }
+}
+
+/// Panics, naming what is wrong, unless de Boor's algorithm can index `knots` for `count`
+/// control points of `degree` and clamp to a parameter range: the O(1) part of
+/// [`check_knots`], so that evaluation in a tessellation loop stays cheap.
+fn assert_evaluable(knots: &[f64], degree: usize, count: usize, what: &str) {
+    assert!(
+        degree > 0 && count > degree,
+        "B-spline {what}: degree {degree} needs more than {count} control points"
+    );
+    assert!(
+        knots.len() == count + degree + 1,
+        "B-spline {what}: {} knots for {count} control points of degree {degree}; {} needed",
+        knots.len(),
+        count + degree + 1
+    );
+    // Also false for a NaN end: `f64::clamp` would panic without a message.
+    assert!(
+        knots[degree] < knots[count] && knots[degree].is_finite() && knots[count].is_finite(),
+        "B-spline {what}: parameter range [{}, {}] is empty or not finite",
+        knots[degree],
+        knots[count]
+    );
 }
 
 /// Checks a clamped knot vector's length, finiteness and order.
@@ -258,7 +289,22 @@ impl BSplineSurface {
     }
 
     /// The point at `(u, v)`, each clamped to its parameter range.
+    ///
+    /// # Panics
+    ///
+    /// When the surface's shape is not one [`BSplineSurface::validate`] accepts in either
+    /// direction (as [`BSplineCurve::eval`]), or its control net does not hold
+    /// `count_u * count_v` points.
     pub fn eval(&self, u: f64, v: f64) -> [f64; 3] {
+        assert_evaluable(&self.knots_u, self.degree_u, self.count_u, "surface's u");
+        assert_evaluable(&self.knots_v, self.degree_v, self.count_v, "surface's v");
+        assert!(
+            self.control.len() == self.count_u * self.count_v,
+            "B-spline surface: {} control points for a {} x {} net",
+            self.control.len(),
+            self.count_u,
+            self.count_v
+        );
         let column = |i: usize| {
             de_boor(&self.knots_v, self.degree_v, self.count_v, v, |j| {
                 self.control[j * self.count_u + i]
@@ -358,6 +404,45 @@ pub(crate) fn elevate_linear(a: [f64; 3], b: [f64; 3]) -> [[f64; 3]; 4] {
 mod tests {
     use super::*;
     use crate::surface::vec3::dist;
+
+    /// A curve built by hand without knots panics with a message naming the knot count (it
+    /// used to index out of bounds), and `validate` refuses it first.
+    #[test]
+    #[should_panic(
+        expected = "B-spline curve: 0 knots for 6 control points of degree 3; 10 needed"
+    )]
+    fn evaluating_a_hand_built_curve_without_knots_names_what_is_missing() {
+        let mut c = curve();
+        c.knots.clear();
+        assert!(c.validate("curve").is_err());
+        c.eval(0.5);
+    }
+
+    /// A reversed (decreasing) parameter range panics with its ends named, not inside
+    /// `f64::clamp`.
+    #[test]
+    #[should_panic(expected = "parameter range [1, 0] is empty or not finite")]
+    fn evaluating_a_curve_over_an_empty_range_names_the_range() {
+        let mut c = curve();
+        c.knots.reverse();
+        c.eval(0.5);
+    }
+
+    /// A surface whose net is smaller than its counts say panics naming both.
+    #[test]
+    #[should_panic(expected = "B-spline surface: 3 control points for a 2 x 2 net")]
+    fn evaluating_a_surface_with_a_short_net_names_its_size() {
+        let s = BSplineSurface {
+            degree_u: 1,
+            degree_v: 1,
+            knots_u: vec![0.0, 0.0, 1.0, 1.0],
+            knots_v: vec![0.0, 0.0, 1.0, 1.0],
+            count_u: 2,
+            count_v: 2,
+            control: vec![[0.0; 3]; 3],
+        };
+        s.eval(0.5, 0.5);
+    }
 
     fn curve() -> BSplineCurve {
         BSplineCurve {
