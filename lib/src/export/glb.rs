@@ -110,8 +110,12 @@ pub fn write_glb(
     mesh: Option<&TriMesh>,
 ) -> Result<()> {
     check_members(members, "glTF")?;
+    for (i, m) in members.iter().enumerate() {
+        super::check_single(m, "glTF", |k| format!("member {i} point {k}"))?;
+    }
     if let Some(m) = mesh {
         check_mesh(m, "glTF")?;
+        super::check_single(&m.positions, "glTF", |k| format!("mesh vertex {k}"))?;
     }
     let mesh = mesh.filter(|m| !m.triangles.is_empty());
     if mesh.is_none() && members.is_empty() {
@@ -295,6 +299,28 @@ mod tests {
         for v in doc["bufferViews"].as_array().unwrap() {
             assert_eq!(v["byteOffset"].as_u64().unwrap() % 4, 0);
         }
+    }
+
+    #[test]
+    fn coordinates_past_single_precision_are_refused_naming_the_point() {
+        let (mut members, mut mesh, _) = sample();
+        members[1][2][0] = -4e38;
+        let e = write_glb(Vec::new(), &members, Some(&mesh))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("glTF: member 1 point 2") && e.contains("-4e38"),
+            "{e}"
+        );
+        members[1][2][0] = 0.0;
+        mesh.positions[0][2] = f64::MAX;
+        let e = write_glb(Vec::new(), &members, Some(&mesh))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("glTF: mesh vertex 0"), "{e}");
+        // The largest single-precision number itself fits.
+        mesh.positions[0][2] = f64::from(f32::MAX);
+        assert!(write_glb(Vec::new(), &members, Some(&mesh)).is_ok());
     }
 
     #[test]

@@ -78,6 +78,29 @@ fn check_mesh(mesh: &crate::surface::TriMesh, what: &str) -> crate::Result<()> {
     Ok(())
 }
 
+/// Checks that every coordinate fits single precision, as STL and glTF store them: past
+/// `f32::MAX` (3.4e38 m) a coordinate would be written as an infinity. `kind` names the
+/// points ("member 3 point", "mesh vertex") with the index of the first that does not fit.
+fn check_single<'a>(
+    points: impl IntoIterator<Item = &'a [f64; 3]>,
+    what: &str,
+    kind: impl Fn(usize) -> String,
+) -> crate::Result<()> {
+    let max = f64::from(f32::MAX);
+    for (k, p) in points.into_iter().enumerate() {
+        if let Some(c) = p.iter().find(|c| c.abs() > max) {
+            return Err(Error::invalid(
+                format!("{what}: {}", kind(k)),
+                format!(
+                    "coordinate {c:e} m does not fit the format's single precision (at most \
+                     {max:e} in magnitude)"
+                ),
+            ));
+        }
+    }
+    Ok(())
+}
+
 #[cfg(test)]
 pub(crate) mod tests {
     use crate::surface::tests::grid_net;

@@ -12,6 +12,7 @@ use crate::surface::vec3::{cross, norm, sub};
 /// STL holds triangles only.
 pub fn write_stl(mut w: impl Write, mesh: &TriMesh) -> Result<()> {
     check_mesh(mesh, "STL")?;
+    super::check_single(&mesh.positions, "STL", |k| format!("mesh vertex {k}"))?;
     if mesh.triangles.is_empty() {
         return Err(Error::invalid(
             "STL",
@@ -55,6 +56,21 @@ mod tests {
         for k in 0..3 {
             assert_eq!(q[k], p[k] as f32);
         }
+    }
+
+    /// A vertex past single precision would be written as an infinity: refused, naming it,
+    /// with nothing written.
+    #[test]
+    fn a_coordinate_past_single_precision_is_refused() {
+        let (_, mut mesh, _) = sample();
+        mesh.positions[5][1] = 1e39;
+        let mut out = Vec::new();
+        let e = write_stl(&mut out, &mesh).unwrap_err().to_string();
+        assert!(
+            e.contains("STL: mesh vertex 5") && e.contains("1e39"),
+            "{e}"
+        );
+        assert!(out.is_empty());
     }
 
     #[test]
