@@ -21,9 +21,10 @@ pub(crate) fn read_tagged<T: serde::de::DeserializeOwned>(
     if opens_with_tag(&bytes, expected) {
         // The tag is the first field, as every writer of these formats puts it: one pass.
         // (A second `format` field later would be a duplicate field, refused by the parse.)
-        return serde_json::from_slice(&bytes).map_err(|source| Error::Json { what, source });
+        return serde_json::from_slice(&bytes).map_err(|source| json_error(what, &bytes, source));
     }
-    let tag: Tag = serde_json::from_slice(&bytes).map_err(|source| Error::Json { what, source })?;
+    let tag: Tag =
+        serde_json::from_slice(&bytes).map_err(|source| json_error(what, &bytes, source))?;
     let found = tag.format.unwrap_or_default();
     if found != expected {
         return Err(Error::FormatTag {
@@ -32,7 +33,40 @@ pub(crate) fn read_tagged<T: serde::de::DeserializeOwned>(
             expected,
         });
     }
-    serde_json::from_slice(&bytes).map_err(|source| Error::Json { what, source })
+    serde_json::from_slice(&bytes).map_err(|source| json_error(what, &bytes, source))
+}
+
+/// The parser's error for document `what`, said plainly where serde's is misleading: a
+/// fixed-length array given too many values (a point with four coordinates) is reported by
+/// serde_json as "trailing characters", as if the document had ended; it is told apart from
+/// real trailing data by the document before that place not being whole.
+fn json_error(what: &'static str, bytes: &[u8], source: serde_json::Error) -> Error {
+    if source.is_syntax() && source.to_string().starts_with("trailing characters") {
+        let (line, column) = (source.line(), source.column());
+        if let Some(offset) = byte_offset(bytes, line, column)
+            && serde_json::from_slice::<serde::de::IgnoredAny>(&bytes[..offset]).is_err()
+        {
+            return Error::invalid(
+                what,
+                format!(
+                    "an array holds more values than it may at line {line} column {column} (an \
+                     array of fixed length, as a point's three coordinates)"
+                ),
+            );
+        }
+    }
+    Error::Json { what, source }
+}
+
+/// The byte offset of serde_json's 1-based `line` and `column` (a column counts bytes), or
+/// `None` past the end.
+fn byte_offset(bytes: &[u8], line: usize, column: usize) -> Option<usize> {
+    let mut start = 0;
+    for _ in 1..line {
+        start += bytes.get(start..)?.iter().position(|&b| b == b'\n')? + 1;
+    }
+    let offset = start + column.checked_sub(1)?;
+    (offset <= bytes.len()).then_some(offset)
 }
 
 /// Whether `bytes` open with `{"format": "<expected>"` (JSON whitespace allowed between the
@@ -66,6 +100,56 @@ fn opens_with_tag(bytes: &[u8], expected: &str) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[derive(Debug, serde::Deserialize)]
+    #[allow(dead_code)]
+    struct Points {
+        format: String,
+        points: Vec<[f64; 3]>,
+    }
+
+    fn read_points(text: &str) -> Result<Points> {
+        read_tagged(text.as_bytes(), "points", "test/points@1")
+    }
+
+    /// A point with four coordinates is said to be an over-long array, where it is, not
+    /// "trailing characters"; real trailing data and a short array keep serde's own words.
+    #[test]
+    fn an_over_long_array_is_named_as_such() {
+        let ok = read_points(r#"{"format": "test/points@1", "points": [[1, 2, 3]]}"#);
+        assert_eq!(ok.unwrap().points, vec![[1.0, 2.0, 3.0]]);
+        let e =
+            read_points("{\"format\": \"test/points@1\",\n\"points\": [[1, 2, 3], [4, 5, 6, 7]]}")
+                .unwrap_err()
+                .to_string();
+        assert!(
+            e.contains("an array holds more values than it may at line 2 column 33"),
+            "{e}"
+        );
+        // Untagged documents take the second path through the reader.
+        let e = read_points(r#"{"points": [[1, 2, 3, 4]], "format": "test/points@1"}"#)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("more values than it may"), "{e}");
+        let e = read_points(r#"{"format": "test/points@1", "points": []} x"#)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("trailing characters"), "{e}");
+        let e = read_points(r#"{"format": "test/points@1", "points": [[1, 2]]}"#)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("invalid length 2"), "{e}");
+    }
+
+    #[test]
+    fn byte_offsets_follow_lines_and_columns() {
+        let text = b"ab\ncde\nf";
+        assert_eq!(byte_offset(text, 1, 1), Some(0));
+        assert_eq!(byte_offset(text, 2, 2), Some(4));
+        assert_eq!(byte_offset(text, 3, 1), Some(7));
+        assert_eq!(byte_offset(text, 4, 1), None);
+        assert_eq!(byte_offset(text, 1, 0), None);
+    }
 
     #[test]
     fn the_tag_is_seen_at_the_start_only_when_it_is_there_whole() {
