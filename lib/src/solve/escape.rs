@@ -119,6 +119,7 @@ fn negative_motion(p: &Problem, normal: &mut NormalEquations) -> Option<(Vec<f64
         let yw: f64 = -y.iter().zip(&w).map(|(a, b)| a * b).sum::<f64>();
         let norm = w.iter().map(|a| a * a).sum::<f64>().sqrt();
         if !(yv > 0.0 && yw.is_finite() && norm.is_finite() && norm > 0.0) {
+            tracing::trace!(step, yv, yw, norm, "power iteration broke down");
             return None;
         }
         let estimate = yw / yv;
@@ -131,6 +132,7 @@ fn negative_motion(p: &Problem, normal: &mut NormalEquations) -> Option<(Vec<f64
     }
     // Also refuses a NaN estimate.
     if nu.partial_cmp(&NEGATIVE_MARGIN) != Some(std::cmp::Ordering::Greater) {
+        tracing::trace!(one_less_mu = nu, "no motion of negative curvature by the margin");
         return None;
     }
     let largest = super::max_block_norm(&v);
