@@ -83,22 +83,6 @@ fn compressed_product(p: &Problem, v: &[f64], out: &mut [f64]) {
     }
 }
 
-/// A fixed start with a part along every direction (splitmix64 of the index, in (-1, 1)), so
-/// that a solve is reproducible.
-fn start_vector(n: usize) -> Vec<f64> {
-    (0..n)
-        .map(|k| {
-            let mut z = (k as u64)
-                .wrapping_add(0x5EED)
-                .wrapping_mul(0x9E37_79B9_7F4A_7C15);
-            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-            z ^= z >> 31;
-            (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-        })
-        .collect()
-}
-
 /// The motion of most negative curvature at the problem's last evaluation (with Jacobian),
 /// scaled to a largest particle move of one, with its `1 - mu`; `None` when no motion has
 /// negative curvature by the margin or the iteration breaks down. `normal` must hold the
@@ -108,7 +92,8 @@ fn negative_motion(p: &Problem, normal: &mut NormalEquations) -> Option<(Vec<f64
         return None;
     }
     let n = 3 * p.unknowns;
-    let mut v = start_vector(n);
+    // A fixed start with a part along every direction, so that a solve is reproducible.
+    let mut v = super::fixed_sequence(n, 0x5EED);
     let mut y = vec![0.0; n];
     let mut nu = 0.0;
     for step in 0..MAX_POWER_STEPS {
@@ -132,7 +117,10 @@ fn negative_motion(p: &Problem, normal: &mut NormalEquations) -> Option<(Vec<f64
     }
     // Also refuses a NaN estimate.
     if nu.partial_cmp(&NEGATIVE_MARGIN) != Some(std::cmp::Ordering::Greater) {
-        tracing::trace!(one_less_mu = nu, "no motion of negative curvature by the margin");
+        tracing::trace!(
+            one_less_mu = nu,
+            "no motion of negative curvature by the margin"
+        );
         return None;
     }
     let largest = super::max_block_norm(&v);
@@ -293,6 +281,13 @@ mod tests {
         // A problem that does not ask for it (the coarse pass) is certified at the saddle.
         let mut p = strut(k, rest, squeeze);
         p.leave_saddles = false;
+        certified_at_the_saddle(p);
+    }
+
+    /// Solves `p` (a strut at its saddle) and asserts it is certified where it is.
+    fn certified_at_the_saddle(mut p: Problem) {
+        p.evaluate(false);
+        let straight = p.energy();
         let out = Solver::Fast.run(
             &mut p,
             &mut NormalEquations::default(),
@@ -334,21 +329,7 @@ mod tests {
         p.vertex_count = 3;
         p.vertex_faces = vec![Vec::new(); 3];
         p.vertex_normal = vec![[0.0, 0.0, 1.0]; 3];
-        p.evaluate(false);
-        let straight = p.energy();
-        let out = Solver::Fast.run(
-            &mut p,
-            &mut NormalEquations::default(),
-            Limits {
-                tolerance: 1e-7,
-                max_iterations: 100,
-            },
-        );
-        assert!(
-            out.converged && (out.energy - straight).abs() < 1e-12,
-            "{out:?}"
-        );
-        assert_eq!(p.x[2], [0.0; 3]);
+        certified_at_the_saddle(p);
     }
 
     /// A stretched strut (ends further apart than the rests) is at a minimum on the line:

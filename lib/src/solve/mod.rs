@@ -354,6 +354,22 @@ pub(crate) fn certify(problem: &mut Problem, normal: &mut NormalEquations) -> (f
     (f64::INFINITY, energy)
 }
 
+/// `n` numbers in (-1, 1) from a fixed pseudo-random sequence (splitmix64 of `seed + k`): a
+/// start vector for an iteration that has a part along every direction but by accident, the
+/// same on every run, so that a solve or a report is reproducible (the library has no random
+/// number crate, and a hash of the index serves).
+pub(crate) fn fixed_sequence(n: usize, seed: u64) -> Vec<f64> {
+    (0..n as u64)
+        .map(|k| {
+            let mut z = k.wrapping_add(seed).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+            z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+            z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+            z ^= z >> 31;
+            (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
+        })
+        .collect()
+}
+
 /// Largest Euclidean norm of the 3-vectors in a flat vector.
 pub(crate) fn max_block_norm(v: &[f64]) -> f64 {
     v.chunks_exact(3)

@@ -443,20 +443,8 @@ impl NormalEquations {
         }
         let cholesky = self.cholesky.as_mut()?;
         // A fixed start with a part along every direction (no mode is orthogonal to it but by
-        // accident), normalised; fixed so that a report is reproducible (the library has no
-        // random number crate, and a hash of the index serves).
-        let mut x: Vec<f64> = (0..dofs.len())
-            .map(|k| {
-                // A fixed pseudo-random sequence in (-1, 1) (splitmix64).
-                let mut z = (k as u64)
-                    .wrapping_add(1)
-                    .wrapping_mul(0x9E37_79B9_7F4A_7C15);
-                z = (z ^ (z >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
-                z = (z ^ (z >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
-                z ^= z >> 31;
-                (z >> 11) as f64 / (1u64 << 52) as f64 - 1.0
-            })
-            .collect();
+        // accident), normalised.
+        let mut x = super::fixed_sequence(dofs.len(), 1);
         let norm = x.iter().map(|v| v * v).sum::<f64>().sqrt();
         x.iter_mut().for_each(|v| *v /= norm);
         let mut full = vec![0.0; self.n];
