@@ -51,7 +51,7 @@ const MAX_VERTEX_SHARE: f64 = 0.1;
 /// A move must lower the energy by more than this fraction of it to be taken. The saddles of
 /// members that would bow gave 7 to 83 % at the first move (`docs/bench.md`, "Saddles"); a
 /// pinned elastica bent to D/L = 0.4 gave 2e-6, a shallow dip into a turn about the member's
-/// chord, which its bend rows do not measure, that leads 200 iterations away from the
+/// chord, which its bend rows do not measure, that led 180 iterations away from the
 /// elastica without converging.
 const MIN_GAIN: f64 = 1e-3;
 
@@ -147,11 +147,10 @@ fn vertex_part(p: &Problem, v: &[f64]) -> f64 {
 /// largest move), to the side and the amplitude (doubling from [`FIRST_AMPLITUDE`], capped by
 /// the problem's largest step) of lowest energy. Returns the new energy when the move lowered
 /// `energy` (the problem's at its current point) by more than [`MIN_GAIN`] of it, with the
-/// problem at the new point and
-/// evaluated there without Jacobian; otherwise the problem is left at its point, evaluated
-/// without Jacobian, and `None` returned. `normal` must hold the factorisation of the
-/// tension-only matrix at the current point, which must be the problem's last evaluation with
-/// Jacobian.
+/// problem at the new point and evaluated there without Jacobian; otherwise the problem is
+/// left at its point, evaluated without Jacobian, and `None` returned. `normal` must hold the
+/// factorisation of the tension-only matrix at the current point, which must be the problem's
+/// last evaluation with Jacobian.
 pub(crate) fn leave_saddle(
     p: &mut Problem,
     normal: &mut NormalEquations,
