@@ -257,8 +257,9 @@ impl Geometry {
 
     /// The part of [`Geometry::check`] every reading of a geometry needs: as many vertices and
     /// members as the scene has vertices and edges, and every member with the point count of
-    /// the scene's T-Module layout.
-    pub(crate) fn check_layout(&self, scene: &crate::Scene) -> Result<()> {
+    /// the scene's T-Module layout. (A geometry from a network peer is checked with this:
+    /// its coordinates are already finite from [`Geometry::read`].)
+    pub fn check_layout(&self, scene: &crate::Scene) -> Result<()> {
         if self.vertices.len() != scene.vertices.len() || self.members.len() != scene.edge_count() {
             return Err(Error::invalid(
                 "geometry",

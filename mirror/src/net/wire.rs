@@ -160,28 +160,7 @@ pub fn decode_frame(bytes: &[u8], scene: &Scene, stamp: &Stamp) -> Result<Frame,
 /// vertex, one member per edge, each with the scene's T-Module point count.
 pub fn decode_geometry(bytes: &[u8], scene: &Scene) -> Result<Geometry, String> {
     let g = Geometry::read(bytes).map_err(|e| e.to_string())?;
-    if g.vertices.len() != scene.vertices.len() || g.members.len() != scene.edge_count() {
-        return Err(format!(
-            "geometry has {} vertices and {} members; the scene has {} and {}",
-            g.vertices.len(),
-            g.members.len(),
-            scene.vertices.len(),
-            scene.edge_count()
-        ));
-    }
-    let p = &scene.module;
-    let points = p.layout(p.span_min(), p.span_min()).point_count();
-    if let Some((i, m)) = g
-        .members
-        .iter()
-        .enumerate()
-        .find(|(_, m)| m.len() != points)
-    {
-        return Err(format!(
-            "geometry member {i} has {} points; the scene's T-Module layout has {points}",
-            m.len()
-        ));
-    }
+    g.check_layout(scene).map_err(|e| e.to_string())?;
     Ok(g)
 }
 
