@@ -92,6 +92,22 @@ fn transpose(n: usize, col_ptr: &[u32], row_idx: &[u32]) -> Option<(Vec<u32>, Ve
     Some((up_ptr, up_idx))
 }
 
+/// The floating-point operations of one numeric factorisation of a supernodal pattern, a
+/// multiply-add counted as two: a supernode of `k` columns with `m` rows below them costs
+/// `k^3 / 3` for its dense diagonal block, `m k^2` for the rows below it and `m^2 k` for its
+/// update of the later columns (the textbook dense counts; faer's kernels do these three).
+/// What a factorisation cannot cost less than on a machine of a given speed, whatever its
+/// implementation (`docs/bench.md`, "What a factorisation costs").
+pub(crate) fn factor_flops(symbolic: &supernodal::SymbolicSupernodalCholesky<u32>) -> f64 {
+    (0..symbolic.n_supernodes())
+        .map(|s| {
+            let k = (symbolic.supernode_end()[s] - symbolic.supernode_begin()[s]) as f64;
+            let m = symbolic.supernode(s).pattern().len() as f64;
+            k * k * k / 3.0 + m * k * k + m * m * k
+        })
+        .sum()
+}
+
 impl Cholesky {
     /// The symbolic factorisation of an `n x n` symmetric pattern given as its lower triangle
     /// `(col_ptr, row_idx)` (rows sorted in each column, every diagonal entry present), laid
@@ -160,6 +176,8 @@ impl Cholesky {
             n,
             entries = row_idx.len(),
             factor_values = symbolic.len_val(),
+            supernodes = symbolic.n_supernodes(),
+            flops = factor_flops(&symbolic),
             "cholesky pattern"
         );
         Some(Self {
@@ -195,6 +213,7 @@ impl Cholesky {
         };
         let mat = SparseColMatRef::new(pattern, values);
         let stack = MemStack::new(&mut self.scratch);
+        let started = std::time::Instant::now();
         self.factored = supernodal::factorize_supernodal_numeric_llt(
             &mut self.factor,
             mat,
@@ -205,6 +224,11 @@ impl Cholesky {
             Default::default(),
         )
         .is_ok();
+        tracing::trace!(
+            seconds = started.elapsed().as_secs_f64(),
+            factored = self.factored,
+            "cholesky factorisation"
+        );
         self.factored
     }
 
@@ -356,6 +380,38 @@ mod tests {
             .map(|(a, b)| (a - b).abs())
             .fold(0.0, f64::max);
         (err, c.factor.len())
+    }
+
+    #[test]
+    fn a_dense_factorisation_costs_a_third_of_n_cubed_however_faer_splits_it() {
+        // Every partition of a dense triangle into supernodes adds up to n^3 / 3.
+        for n in [1usize, 2, 7, 40] {
+            let mut cp = vec![0u32];
+            let mut ri = Vec::new();
+            for j in 0..n {
+                ri.extend((j..n).map(|i| i as u32));
+                cp.push(ri.len() as u32);
+            }
+            let chol = Cholesky::new(cp, ri, (0..n).collect()).expect("a dense pattern");
+            let flops = factor_flops(&chol.symbolic);
+            let expected = (n * n * n) as f64 / 3.0;
+            assert!(
+                (flops - expected).abs() <= 1e-9 * expected,
+                "n {n}: {flops} against {expected}"
+            );
+        }
+        // A diagonal matrix has no updates: a third per column, whatever faer merges, or more
+        // when it merges columns into one dense supernode (the zeros it then factors count).
+        let n = 50;
+        let chol = Cholesky::new(
+            (0..=n as u32).collect(),
+            (0..n as u32).collect(),
+            (0..n).collect(),
+        )
+        .expect("a diagonal pattern");
+        let flops = factor_flops(&chol.symbolic);
+        assert!(flops >= n as f64 / 3.0 - 1e-9, "{flops}");
+        assert!(flops <= (n * n * n) as f64 / 3.0, "{flops}");
     }
 
     #[test]
