@@ -69,6 +69,55 @@ pub fn check_distinct(paths: &[&Path]) -> Result<()> {
     Ok(())
 }
 
+/// Refuses an output that is one of the command's inputs (also through a link, another
+/// spelling or a hard link): written, it would replace what the command read, and a failed
+/// or mistaken run would lose it. A device or pipe as output (`/dev/stdout`) replaces
+/// nothing and passes.
+pub fn check_not_inputs(outputs: &[&Path], inputs: &[&Path]) -> Result<()> {
+    for out in outputs {
+        let Ok(out_meta) = fs::metadata(out) else {
+            // Not there yet: it cannot be an input that was read.
+            continue;
+        };
+        if !out_meta.is_file() {
+            continue;
+        }
+        for input in inputs {
+            let Ok(in_meta) = fs::metadata(input) else {
+                continue;
+            };
+            if same_file(&out_meta, &in_meta, out, input) {
+                anyhow::bail!(
+                    "output {} is the input {}: writing it would replace what was read; \
+                     give the output another path",
+                    out.display(),
+                    input.display()
+                );
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Whether two existing paths are one file: the same device and inode where the system has
+/// them, the same canonical path elsewhere.
+fn same_file(a: &fs::Metadata, b: &fs::Metadata, pa: &Path, pb: &Path) -> bool {
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::MetadataExt;
+        let _ = (pa, pb);
+        a.dev() == b.dev() && a.ino() == b.ino()
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = (a, b);
+        matches!(
+            (fs::canonicalize(pa), fs::canonicalize(pb)),
+            (Ok(x), Ok(y)) if x == y
+        )
+    }
+}
+
 /// A file written but not yet in place.
 enum Staged {
     /// A temporary file to be renamed over `target` (what `path` resolves to).
@@ -102,16 +151,25 @@ fn stage<F>(path: &Path, write: F) -> Result<Staged>
 where
     F: FnOnce(&mut dyn Write) -> Result<()>,
 {
-    let target = resolve(path)?;
-    let existing = fs::metadata(&target).ok();
-    if let Some(meta) = &existing {
+    // What the path opens, as the system follows it: a link into `/proc/self/fd` names an
+    // open pipe (`/dev/stdout` in a pipeline ends at `pipe:[N]`), which no textual resolution
+    // of the link can reach, so a device or pipe is recognised and written through the path
+    // itself before the links are followed by name.
+    if let Ok(meta) = fs::metadata(path) {
         if meta.is_dir() {
             anyhow::bail!("output path {} is a directory", path.display());
         }
         if !meta.is_file() {
-            write_in_place(path, &target, write)?;
+            write_in_place(path, path, write)?;
             return Ok(Staged::Written);
         }
+    }
+    let target = resolve(path)?;
+    let existing = fs::metadata(&target).ok();
+    if let Some(meta) = &existing
+        && meta.is_dir()
+    {
+        anyhow::bail!("output path {} is a directory", path.display());
     }
     let dir = dir_of(&target);
     let file_name = target
@@ -296,6 +354,58 @@ mod tests {
         assert_eq!(reader.join().unwrap(), b"through the pipe");
         assert!(fs::symlink_metadata(&fifo).unwrap().file_type().is_fifo());
         assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn an_output_that_is_an_input_is_refused() {
+        let dir = tempfile::tempdir().unwrap();
+        let (input, other) = (dir.path().join("scene.json"), dir.path().join("out.json"));
+        fs::write(&input, b"read").unwrap();
+        // Not there yet, or another file: passes.
+        check_not_inputs(&[&other], &[&input]).unwrap();
+        fs::write(&other, b"old output").unwrap();
+        check_not_inputs(&[&other], &[&input]).unwrap();
+        // The same file by another spelling, by a link and by a hard link: refused.
+        let spelled = dir.path().join(".").join("scene.json");
+        let err = check_not_inputs(&[&other, &spelled], &[&input])
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("is the input") && err.contains("scene.json"),
+            "{err}"
+        );
+        #[cfg(unix)]
+        {
+            let link = dir.path().join("link.json");
+            std::os::unix::fs::symlink(&input, &link).unwrap();
+            assert!(check_not_inputs(&[&link], &[&input]).is_err());
+            let hard = dir.path().join("hard.json");
+            fs::hard_link(&input, &hard).unwrap();
+            assert!(check_not_inputs(&[&hard], &[&input]).is_err());
+            // A device replaces nothing.
+            check_not_inputs(&[Path::new("/dev/null")], &[Path::new("/dev/null")]).unwrap();
+        }
+        assert_eq!(fs::read(&input).unwrap(), b"read");
+    }
+
+    #[cfg(target_os = "linux")]
+    #[test]
+    fn a_pipe_named_through_proc_self_fd_is_written_in_place() {
+        // `/dev/stdout` in a pipeline is a link to `/proc/self/fd/1`, itself a link to
+        // `pipe:[N]`: the same as naming a pipe's descriptor here.
+        use std::io::Read;
+        use std::os::fd::AsRawFd;
+        let (mut reader, writer) = std::io::pipe().unwrap();
+        let path = PathBuf::from(format!("/proc/self/fd/{}", writer.as_raw_fd()));
+        write_atomic(&path, |w| {
+            w.write_all(b"through the pipe")?;
+            Ok(())
+        })
+        .unwrap();
+        drop(writer);
+        let mut got = String::new();
+        reader.read_to_string(&mut got).unwrap();
+        assert_eq!(got, "through the pipe");
     }
 
     #[test]

@@ -14,7 +14,7 @@ use meshtwin::surface::{
     BSplineCurve, NET_BUDGET, NaturalSpline, Net, NetSurface, Surface, TriMesh,
 };
 
-use crate::cmd::atomic::write_atomic;
+use crate::cmd::atomic::{check_not_inputs, write_atomic};
 
 /// The export formats.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -186,6 +186,9 @@ pub fn run(args: &ExportArgs) -> Result<()> {
             args.out.display()
         ),
     };
+    let mut inputs = vec![args.geometry.as_path()];
+    inputs.extend(args.scene.as_deref());
+    check_not_inputs(&[&args.out], &inputs)?;
     let file = File::open(&args.geometry)
         .with_context(|| format!("cannot open geometry {}", args.geometry.display()))?;
     let geometry = Geometry::read(BufReader::new(file))

@@ -7,7 +7,7 @@ use clap::{Args, Subcommand};
 use meshtwin::generate::{Grid, Sides, cylinder, obj_scene, wall};
 use meshtwin::{ModuleParams, Scene, Sensors};
 
-use super::atomic::write_atomic;
+use super::atomic::{check_not_inputs, write_atomic};
 
 /// What to generate.
 #[derive(Subcommand, Debug)]
@@ -152,6 +152,9 @@ pub fn run(args: &GenerateArgs) -> Result<()> {
             outer_only,
             scale,
         } => {
+            if let Some(out) = &args.out {
+                check_not_inputs(&[out], &[file])?;
+            }
             let f = std::fs::File::open(file)
                 .with_context(|| format!("cannot open {}", file.display()))?;
             obj_scene(

@@ -9,7 +9,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use meshtwin::inverse::{InverseOptions, MeshFormat, TargetMesh, inverse};
 
-use super::atomic::{Output, check_distinct, write_all_atomic};
+use super::atomic::{Output, check_distinct, check_not_inputs, write_all_atomic};
 use super::io::read_scene;
 
 /// Arguments of `meshtwin inverse`.
@@ -40,6 +40,7 @@ pub fn run(args: &InverseArgs) -> Result<()> {
     let mut paths = vec![args.out.as_path(), args.geometry.as_path()];
     paths.extend(args.report.as_deref());
     check_distinct(&paths)?;
+    check_not_inputs(&paths, &[&args.scene, &args.target])?;
     let scene = read_scene(&args.scene)?;
     let name = args.target.to_string_lossy();
     let Some(format) = MeshFormat::from_extension(&name) else {

@@ -8,7 +8,7 @@ use anyhow::{Context, Result};
 use clap::Args;
 use meshtwin::measure::measure;
 
-use super::atomic::write_atomic;
+use super::atomic::{check_not_inputs, write_atomic};
 use super::io::{read_geometry, read_scene};
 
 /// Arguments of `meshtwin measure`.
@@ -27,6 +27,7 @@ pub struct MeasureArgs {
 
 /// Runs the subcommand.
 pub fn run(args: &MeasureArgs) -> Result<()> {
+    check_not_inputs(&[&args.out], &[&args.scene, &args.geometry])?;
     let scene = read_scene(&args.scene)?;
     let geometry = read_geometry(&args.geometry)?;
     let frame = measure(&scene, &geometry)

@@ -6,7 +6,7 @@ use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use meshtwin::{Frames, Options, Solver, Variant, reconstruct};
 
-use super::atomic::write_atomic;
+use super::atomic::{check_not_inputs, write_atomic};
 use super::io::{read_frame, read_scene};
 
 /// Which solver runs the passes.
@@ -89,6 +89,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
             args.tolerance
         );
     }
+    check_not_inputs(&[&args.out], &[&args.scene, &args.frame])?;
     let scene = read_scene(&args.scene)?;
     let frame = read_frame(&args.frame, &scene)?;
     let solver = match args.solver {

@@ -11,7 +11,7 @@ use clap::{Args, Subcommand};
 use meshtwin::Geometry;
 use meshtwin::export::{Snapshot, validate_snapshot_name};
 
-use crate::cmd::atomic::write_atomic;
+use crate::cmd::atomic::{check_not_inputs, write_atomic};
 
 /// The store used when no --dir is given.
 const DEFAULT_DIR: &str = "snapshots";
@@ -165,6 +165,7 @@ pub fn load(dir: &Path, name: &str, out: &Path) -> Result<Snapshot> {
     if !path.exists() {
         bail!("no snapshot {name:?} in {}", dir.display());
     }
+    check_not_inputs(&[out], &[&path])?;
     let snapshot = read_snapshot(&path)?;
     if snapshot.name != name {
         bail!(
