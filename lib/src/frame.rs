@@ -59,8 +59,8 @@ impl Frame {
     /// Checks the frame against a scene: a finite time, one entry per edge, finite values,
     /// band readings of the kind the scene senses, and nothing physically impossible (a member
     /// shorter than its rigid parts, an extension below `-travel` or above twice the travel, a
-    /// length over twice `max_length`). Readings merely outside the module range pass here and are flagged by
-    /// the solve.
+    /// length over `max_length` plus twice the travel, the longest those extensions allow).
+    /// Readings merely outside the module range pass here and are flagged by the solve.
     pub fn check(&self, scene: &Scene) -> Result<()> {
         if !self.t.is_finite() {
             return Err(Error::invalid(
@@ -88,7 +88,8 @@ impl Frame {
 }
 
 /// What makes `reading` impossible for `scene`'s modules, or `None` when a frame may hold it:
-/// a non-finite value, a length not longer than the rigid parts or above twice `max_length`,
+/// a non-finite value, a length not longer than the rigid parts or above `max_length` plus
+/// twice the travel (the longest the band bound allows),
 /// inner bands in an outer-only scene, a band extension below `-travel` or above twice the
 /// travel, a free span of zero or less. The one range check of readings: [`Frame::check`]
 /// applies it to every reading it reads and [`crate::measure::measure`] to every reading it
@@ -100,12 +101,18 @@ pub(crate) fn reading_problem(reading: &Reading, scene: &Scene) -> Option<String
     }
     match reading {
         Reading::Length { length } => {
-            if *length <= p.fixed_length() || *length > 2.0 * p.max_length {
+            // The bands' bound below, as a length: each side's span extended by twice the
+            // travel, so that a geometry reconstructed from any length a frame holds measures
+            // to bands a frame holds too.
+            let longest = p.max_length + 2.0 * p.travel();
+            if *length <= p.fixed_length() || *length > longest {
                 return Some(format!(
-                    "length {} m is impossible for this module (rigid parts {} m, max_length {} m)",
+                    "length {} m is impossible for this module (rigid parts {} m, max_length {} m; a frame may hold more than {} up to {} m)",
                     nm(*length),
                     nm(p.fixed_length()),
-                    nm(p.max_length)
+                    nm(p.max_length),
+                    nm(p.fixed_length()),
+                    nm(longest)
                 ));
             }
         }
@@ -120,7 +127,7 @@ pub(crate) fn reading_problem(reading: &Reading, scene: &Scene) -> Option<String
                 for (side, &e) in ["a", "b"].iter().zip(values.into_iter().flatten()) {
                     if e < -p.travel() || e > 2.0 * p.travel() {
                         return Some(format!(
-                            "{band} band extension {} m on side {side} is impossible (travel is 0 to {} m; a frame may hold {} to {} m)",
+                            "{band} band extension {} m on side {side} is impossible (travel is 0 to {} m; a frame may hold {} to {} m, each side's free span staying longer than zero)",
                             nm(e),
                             nm(p.travel()),
                             nm(-p.travel()),
@@ -178,6 +185,36 @@ mod tests {
         let mut out = Vec::new();
         f.write(&mut out).unwrap();
         assert_eq!(Frame::read(out.as_slice()).unwrap(), f);
+    }
+
+    #[test]
+    fn a_length_is_held_as_far_as_the_band_bound_reaches() {
+        // The default module: max_length 0.56 m, travel 0.17 m, so 0.90 m is each side's
+        // span extended by twice the travel, the longest a band reading may say.
+        let s = scene();
+        let p = &s.module;
+        let longest = p.max_length + 2.0 * p.travel();
+        assert!((longest - 0.90).abs() < 1e-12, "{longest}");
+        let check =
+            |length: f64| Frame::new(0.0, vec![Some(Reading::Length { length }), None]).check(&s);
+        check(longest).unwrap();
+        let err = check(longest + 1e-6).unwrap_err().to_string();
+        assert!(
+            err.contains("frame edge 0") && err.contains("up to 0.9 m"),
+            "{err}"
+        );
+        // Twice max_length, held before, is refused: no band reading could say it.
+        assert!(check(2.0 * p.max_length).is_err());
+        // The band bound in the same terms: a side extended by twice the travel is held.
+        let ext = 2.0 * p.travel();
+        let bands = Reading::Bands {
+            outer: [ext, ext],
+            inner: None,
+        };
+        Frame::new(0.0, vec![Some(bands.clone()), None])
+            .check(&s)
+            .unwrap();
+        assert!((bands.sensed(p).length(p) - longest).abs() < 1e-12);
     }
 
     #[test]

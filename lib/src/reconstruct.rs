@@ -418,17 +418,12 @@ impl Reconstructor {
         let mut sensed = Vec::with_capacity(self.scene.edge_count());
         let mut weight = Vec::with_capacity(self.scene.edge_count());
         let mut missing = 0;
+        let mut out_of_range = OutOfRange::default();
         for (e, reading) in frame.edges.iter().enumerate() {
             match reading {
                 Some(r) => {
                     let s = r.sensed(&p);
-                    let len = s.length(&p);
-                    if len < p.min_length - 1e-9 || len > p.max_length + 1e-9 {
-                        warnings.push(format!(
-                            "edge {e}: sensed length {len:.4} m is outside the module range {}..{} m",
-                            p.min_length, p.max_length
-                        ));
-                    }
+                    out_of_range.check(e, r, &s, &p);
                     self.last_sensed[e] = Some(s);
                     sensed.push(s);
                     weight.push(1.0);
@@ -451,6 +446,7 @@ impl Reconstructor {
                 }
             }
         }
+        out_of_range.warn(&mut warnings, frame.edges.len(), &p);
         if missing > 0 {
             warnings.push(format!(
                 "{missing} of {} modules gave no reading: their last known length is kept as a weak prior",
@@ -581,10 +577,17 @@ impl Reconstructor {
             ));
         }
         if !outcome.converged {
-            warnings.push(format!(
-                "not converged after {iterations} iterations: the last Gauss-Newton step was {:.3e} m",
-                outcome.step
-            ));
+            warnings.push(if outcome.step.is_finite() {
+                format!(
+                    "not converged after {iterations} iterations: the last Gauss-Newton step was {:.3e} m",
+                    outcome.step
+                )
+            } else {
+                format!(
+                    "not converged after {iterations} iterations: the normal equations did not \
+                     factor at the last point, so there is no Gauss-Newton step to say how far off it is"
+                )
+            });
         }
         let all_finite = vertices
             .iter()
@@ -1454,4 +1457,99 @@ fn v3(a: [f64; 3]) -> V3 {
 
 fn finite(x: f64) -> f64 {
     if x.is_finite() { x } else { f64::MAX }
+}
+
+/// Readings a T-Module cannot give but a frame may hold (`Frame::check` refuses only the
+/// physically impossible): a length outside the module's range, or a band extension outside
+/// its travel. They are solved as read and flagged, summarised so that a frame read beyond
+/// range everywhere gives a few lines, not one a module.
+#[derive(Default)]
+struct OutOfRange {
+    /// `(edge, sensed length)` of the members whose length is outside the module's range.
+    lengths: Vec<(usize, f64)>,
+    /// `(edge, band, side, extension)` of the band extensions outside `0..travel`.
+    bands: Vec<(usize, &'static str, &'static str, f64)>,
+}
+
+/// How far a reading may lie outside the module's range before it is flagged, metres: the
+/// arithmetic of a reading at the range's end (`(max - min) / 2` is 0.17000000000000004).
+const RANGE_SLACK: f64 = 1e-9;
+
+/// How many members a range warning names before it counts the rest.
+const NAMED_MEMBERS: usize = 3;
+
+impl OutOfRange {
+    /// Notes what of edge `e`'s reading `r` (sensed as `s`) lies outside the module's range.
+    fn check(&mut self, e: usize, r: &Reading, s: &Sensed, p: &ModuleParams) {
+        let len = s.length(p);
+        if len < p.min_length - RANGE_SLACK || len > p.max_length + RANGE_SLACK {
+            self.lengths.push((e, len));
+        }
+        if let Reading::Bands { outer, inner } = r {
+            let bands = [("outer", Some(outer)), ("inner", inner.as_ref())];
+            for (band, values) in bands {
+                for (side, &x) in ["a", "b"].into_iter().zip(values.into_iter().flatten()) {
+                    if x < -RANGE_SLACK || x > p.travel() + RANGE_SLACK {
+                        self.bands.push((e, band, side, x));
+                    }
+                }
+            }
+        }
+    }
+
+    /// The warnings, one a kind: the first members named, the farthest named, the rest
+    /// counted.
+    fn warn(&self, warnings: &mut Vec<String>, modules: usize, p: &ModuleParams) {
+        let rest = |n: usize| {
+            if n > NAMED_MEMBERS {
+                format!(" and {} more", n - NAMED_MEMBERS)
+            } else {
+                String::new()
+            }
+        };
+        if !self.lengths.is_empty() {
+            let named: Vec<String> = self
+                .lengths
+                .iter()
+                .take(NAMED_MEMBERS)
+                .map(|(e, len)| format!("edge {e} {len:.4} m"))
+                .collect();
+            warnings.push(format!(
+                "{} of {modules} modules read a length outside the module range {}..{} m: {}{}",
+                self.lengths.len(),
+                p.min_length,
+                p.max_length,
+                named.join(", "),
+                rest(self.lengths.len())
+            ));
+        }
+        if !self.bands.is_empty() {
+            let mut members: Vec<usize> = self.bands.iter().map(|b| b.0).collect();
+            members.dedup();
+            let named: Vec<String> = self
+                .bands
+                .iter()
+                .take(NAMED_MEMBERS)
+                .map(|(e, band, side, x)| format!("edge {e} {band} side {side} {x:.4} m"))
+                .collect();
+            let beyond = |x: f64| if x < 0.0 { -x } else { x - p.travel() };
+            let farthest = self
+                .bands
+                .iter()
+                .max_by(|a, b| beyond(a.3).total_cmp(&beyond(b.3)))
+                .map(|(e, band, side, x)| {
+                    format!("; the farthest edge {e}'s {band} band on side {side}, {x:.4} m")
+                })
+                .unwrap_or_default();
+            warnings.push(format!(
+                "{} band extensions of {} modules lie outside the module's travel 0..{:.4} m, \
+                 which no T-Module reads (solved as read): {}{}{farthest}",
+                self.bands.len(),
+                members.len(),
+                p.travel(),
+                named.join(", "),
+                rest(self.bands.len())
+            ));
+        }
+    }
 }

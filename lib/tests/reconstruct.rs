@@ -519,3 +519,87 @@ fn a_member_read_longer_than_its_anchors_allow_bows_out_and_meets_its_lengths() 
         .fold(0.0, f64::max);
     assert!(rise > 0.01, "rise {rise} m");
 }
+
+#[test]
+fn readings_beyond_the_modules_travel_are_solved_and_flagged_in_a_few_lines() {
+    let scene = wall();
+    let p = scene.module.clone();
+    let mut frame = bulged_wall(&scene, 1.0);
+    let plain = reconstruct(&scene, &frame, &Options::default()).unwrap();
+    assert!(
+        !plain.warnings.iter().any(|w| w.contains("travel")),
+        "{:?}",
+        plain.warnings
+    );
+    // Five members' outer band on side a read 3 cm past the travel, one 8 cm, as no ladder
+    // can; the frame holds them (twice the travel is the bound).
+    for e in 0..6 {
+        if let Some(Reading::Bands { outer, .. }) = frame.edges[e].as_mut() {
+            outer[0] = p.travel() + if e == 4 { 0.08 } else { 0.03 };
+        }
+    }
+    let g = reconstruct(&scene, &frame, &Options::default()).unwrap();
+    let travel: Vec<&String> = g.warnings.iter().filter(|w| w.contains("travel")).collect();
+    assert_eq!(travel.len(), 1, "{:?}", g.warnings);
+    let w = travel[0];
+    assert!(
+        w.starts_with("6 band extensions of 6 modules lie outside the module's travel"),
+        "{w}"
+    );
+    assert!(w.contains("edge 0 outer side a 0.2000 m"), "{w}");
+    assert!(w.contains("and 3 more"), "{w}");
+    assert!(
+        w.contains("the farthest edge 4's outer band on side a, 0.2500 m"),
+        "{w}"
+    );
+    // A length reading outside the module range (but held) is flagged the same way, once.
+    let mut long = bulged_wall(&scene, 1.0);
+    for e in 0..10 {
+        long.edges[e] = Some(Reading::Length { length: 0.6 });
+    }
+    let g = reconstruct(&scene, &long, &Options::default()).unwrap();
+    let lengths: Vec<&String> = g
+        .warnings
+        .iter()
+        .filter(|w| w.contains("outside the module range"))
+        .collect();
+    assert_eq!(lengths.len(), 1, "{:?}", g.warnings);
+    assert!(
+        lengths[0].starts_with("10 of 54 modules read a length outside the module range")
+            && lengths[0].contains("edge 0 0.6000 m")
+            && lengths[0].contains("and 7 more"),
+        "{}",
+        lengths[0]
+    );
+}
+
+#[test]
+fn a_geometry_reconstructed_from_a_long_length_reading_can_be_measured() {
+    // A length a frame holds reconstructs to a member whose readings a frame holds: before,
+    // a frame held lengths up to twice max_length, whose geometry measure then refused.
+    let grid = Grid::new(3, 3, 0.3, Sides::ALL);
+    let mut g = grid.clone();
+    g.sensors = Sensors::Outer;
+    let scene = g.build().unwrap();
+    let longest = scene.module.max_length + 2.0 * scene.module.travel();
+    let mut frame = lengths(&scene, |_| 0.3);
+    frame.edges[3] = Some(Reading::Length {
+        length: longest - 0.01,
+    });
+    let geometry = reconstruct(&scene, &frame, &Options::default()).unwrap();
+    let measured = measure(&scene, &geometry).unwrap();
+    let back = measured.edges[3].as_ref().unwrap().sensed(&scene.module);
+    assert!(
+        (back.length(&scene.module) - (longest - 0.01)).abs() < 1e-3,
+        "{:?}",
+        back
+    );
+    let mut too_long = frame.clone();
+    too_long.edges[3] = Some(Reading::Length {
+        length: longest + 0.01,
+    });
+    let err = reconstruct(&scene, &too_long, &Options::default())
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("frame edge 3"), "{err}");
+}
