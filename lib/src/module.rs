@@ -16,7 +16,8 @@ pub struct ModuleParams {
     pub vertex_radius: f64,
     /// Length of the rigid guide (p2 to p3), metres. Default 0.10.
     pub guide_length: f64,
-    /// Spacing of the outer and inner bands, metres. Default 0.05.
+    /// Spacing of the outer and inner bands, metres, at least [`MIN_BAND_SPACING`]. Default
+    /// 0.05.
     pub band_spacing: f64,
     /// Shortest member, vertex centre to vertex centre, metres. Default 0.22.
     pub min_length: f64,
@@ -39,7 +40,8 @@ pub struct ModuleParams {
     /// Transition angle of a free span's turning rows, radians: a span's two bands hold its
     /// turning up to the moment at which the one in compression buckles, and the rows are
     /// that yield smoothed over this angle (quadratic below it, linear above). 0 leaves the
-    /// turning to the bend rows alone. Default 0.1.
+    /// turning to the bend rows alone; otherwise at least [`MIN_TURNING_TRANSITION`]. Default
+    /// 0.1.
     pub turning_transition: f64,
 }
 
@@ -58,6 +60,27 @@ impl Default for ModuleParams {
             coplanar_stiffness: 0.0,
             turning_transition: 0.1,
         }
+    }
+}
+
+/// Smallest `band_spacing` accepted, metres: the ladders' 2 mm resolution
+/// ([`crate::sensing::LADDER_RESOLUTION`]). Closer bands make one reading cell a turning of
+/// more than a radian, and the solve of a frame's turnings diverges (at 1e-9 m a wall's
+/// lengths were left 2.3 m unmet).
+pub const MIN_BAND_SPACING: f64 = 0.002;
+
+/// Smallest nonzero `turning_transition` accepted, radians: the bands' own transition, about
+/// a milliradian. A sharper one leaves the turning rows' energy a kink (at 1e-12 rad a solve
+/// did not converge in 200 iterations; at 1e-300 its matrix stopped factoring).
+pub const MIN_TURNING_TRANSITION: f64 = 1e-3;
+
+/// `v` as a message shows it: plainly where that is short, in scientific notation where the
+/// plain form would run to hundreds of digits (1e-300, 1e300).
+fn num(v: f64) -> String {
+    if v == 0.0 || !v.is_finite() || (1e-4..1e7).contains(&v.abs()) {
+        format!("{v}")
+    } else {
+        format!("{v:e}")
     }
 }
 
@@ -84,7 +107,7 @@ impl ModuleParams {
             if !v.is_finite() || v < 0.0 {
                 return Err(Error::invalid(
                     what,
-                    format!("{name} = {v} must be a finite number >= 0"),
+                    format!("{name} = {} must be a finite number >= 0", num(v)),
                 ));
             }
         }
@@ -97,6 +120,27 @@ impl ModuleParams {
             if v <= 0.0 {
                 return Err(Error::invalid(what, format!("{name} must be > 0")));
             }
+        }
+        if self.band_spacing < MIN_BAND_SPACING {
+            return Err(Error::invalid(
+                what,
+                format!(
+                    "band_spacing = {} m is below {MIN_BAND_SPACING} m, the ladders' resolution: \
+                     one reading cell would be a turning of more than a radian",
+                    num(self.band_spacing)
+                ),
+            ));
+        }
+        if self.turning_transition > 0.0 && self.turning_transition < MIN_TURNING_TRANSITION {
+            return Err(Error::invalid(
+                what,
+                format!(
+                    "turning_transition = {} rad must be 0 (no turning rows) or at least \
+                     {MIN_TURNING_TRANSITION} rad, the bands' own: a sharper yield leaves the \
+                     rows no curvature a solver can follow",
+                    num(self.turning_transition)
+                ),
+            ));
         }
         if self.segments == 0 || self.segments > MAX_SEGMENTS {
             return Err(Error::invalid(
@@ -322,5 +366,36 @@ mod tests {
             ..Default::default()
         };
         assert!(p.validate().is_err());
+        // Tiny positive values a solve cannot follow are refused, naming the parameter; the
+        // floors themselves and 0 for no turning rows pass.
+        for (tt, bs, ok) in [
+            (1e-300, 0.05, false),
+            (1e-12, 0.05, false),
+            (MIN_TURNING_TRANSITION, 0.05, true),
+            (0.0, 0.05, true),
+            (0.1, 1e-9, false),
+            (0.1, MIN_BAND_SPACING, true),
+        ] {
+            let p = ModuleParams {
+                turning_transition: tt,
+                band_spacing: bs,
+                ..Default::default()
+            };
+            match p.validate() {
+                Ok(()) => assert!(ok, "{tt} {bs} passed"),
+                Err(e) => {
+                    let e = e.to_string();
+                    assert!(!ok, "{tt} {bs}: {e}");
+                    let name = if bs < MIN_BAND_SPACING {
+                        "band_spacing"
+                    } else {
+                        "turning_transition"
+                    };
+                    assert!(e.contains(name), "{e}");
+                    // The value in a few characters, not three hundred digits.
+                    assert!(e.len() < 300 && !e.contains("0000000000"), "{e}");
+                }
+            }
+        }
     }
 }
