@@ -489,3 +489,33 @@ fn stops_once_close_enough_and_says_where_the_time_went() {
     );
     assert_round_trip(&scene, &flat);
 }
+
+#[test]
+fn the_warnings_speak_of_the_geometry_returned() {
+    // A saddle over the wall: its warm prediction does not converge, a cold reconstruction of
+    // its frame lands elsewhere and converges, and that is the geometry returned. The warnings
+    // once said "the prediction did not converge" of it while the report said converged.
+    let scene = wall();
+    let saddle = |x: f64, y: f64| 0.4 * ((x - 0.75).powi(2) - (y - 0.9).powi(2));
+    let target = height_field(&saddle, [-0.2, 1.7], [-0.2, 2.0], 0.04783);
+    let inv = inverse(&scene, &target, &InverseOptions::default()).unwrap();
+    let warnings = &inv.report.warnings;
+    let says = |text: &str| warnings.iter().any(|w| w.starts_with(text));
+    assert_eq!(inv.report.converged, inv.geometry.converged, "{warnings:?}");
+    assert_eq!(
+        says("the prediction did not converge"),
+        !inv.geometry.converged,
+        "{warnings:?}"
+    );
+    // This target is the case (if a solver change moves it elsewhere, find another): the
+    // cold geometry returned, converged, after a warm prediction that did not.
+    let rt = inv.report.round_trip.as_ref().unwrap();
+    assert!(
+        rt.from_cold && inv.geometry.converged,
+        "{rt:?} {warnings:?}"
+    );
+    assert!(
+        says("the warm prediction did not converge; the geometry is the cold reconstruction"),
+        "{warnings:?}"
+    );
+}

@@ -309,9 +309,8 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
             "max_rounds must be at least 1",
         ));
     };
-    if !geometry.converged {
-        warnings.push("the prediction did not converge: see the geometry's warnings".into());
-    }
+    // Said of the geometry returned, once the round trip below has chosen it.
+    let warm_converged = geometry.converged;
     let mut geometry = geometry;
     let round_trip = if options.check_cold {
         let cold = timed(&mut timing.cold, || {
@@ -349,6 +348,14 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
     } else {
         None
     };
+    if !geometry.converged {
+        warnings.push("the prediction did not converge: see the geometry's warnings".into());
+    } else if !warm_converged {
+        warnings.push(
+            "the warm prediction did not converge; the geometry is the cold reconstruction, which did"
+                .into(),
+        );
+    }
     // A prediction no built mesh can take (the model has no contact) is said to be one.
     warnings.extend(
         crate::overlap::overlaps(scene.topology(), &geometry.vertices, p.vertex_radius)
