@@ -91,7 +91,7 @@ fn shapes_the_modules_cannot_take_are_refused() {
         &scaled(&flat, 8.0),
         &[
             "geometry member 0: it measures to readings no frame may hold: outer band extension",
-            "is impossible (travel is 0 to 0.17 m; a frame may hold -0.17 to 0.34 m)",
+            "is impossible (travel is 0 to 0.17 m; a frame may hold -0.17 to 0.34 m, each side's free span staying longer than zero)",
             "its free spans are",
         ],
     );

@@ -252,3 +252,26 @@ fn an_obj_in_millimetres_is_warned_of_and_scaled_on_request() {
         );
     }
 }
+
+#[test]
+fn an_output_that_names_an_input_is_refused_and_the_input_kept() {
+    let dir = tempfile::tempdir().unwrap();
+    let scene = dir.path().join("wall.scene.json");
+    std::fs::copy(scenes().join("wall.scene.json"), &scene).unwrap();
+    let before = std::fs::read(&scene).unwrap();
+    // The scene named as the output by another spelling.
+    let o = meshtwin()
+        .arg("reconstruct")
+        .arg("--scene")
+        .arg(&scene)
+        .arg("--frame")
+        .arg(scenes().join("wall-bulge.frame.json"))
+        .arg("--out")
+        .arg(dir.path().join(".").join("wall.scene.json"))
+        .output()
+        .unwrap();
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(!o.status.success() && err.contains("is the input"), "{err}");
+    assert_eq!(std::fs::read(&scene).unwrap(), before);
+    assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
+}
