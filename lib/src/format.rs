@@ -2,9 +2,9 @@
 
 use crate::error::{Error, Result};
 
-/// Reads a tagged JSON document: checks the `format` tag first (so a document of another
-/// version is refused for its tag, not for its fields), then parses the whole document with
-/// line and column in any error.
+/// Reads a tagged JSON document: skips a UTF-8 byte-order mark before it, checks the `format`
+/// tag first (so a document of another version is refused for its tag, not for its fields),
+/// then parses the whole document with line and column in any error.
 pub(crate) fn read_tagged<T: serde::de::DeserializeOwned>(
     mut reader: impl std::io::Read,
     what: &'static str,
@@ -18,13 +18,16 @@ pub(crate) fn read_tagged<T: serde::de::DeserializeOwned>(
     reader
         .read_to_end(&mut bytes)
         .map_err(|source| Error::Io { what, source })?;
-    if opens_with_tag(&bytes, expected) {
+    // JSON has no byte-order mark, but editors (Notepad) write one; lines and columns in
+    // errors count from after it, as an editor that hides it shows them.
+    let bytes = crate::text::strip_bom(&bytes);
+    if opens_with_tag(bytes, expected) {
         // The tag is the first field, as every writer of these formats puts it: one pass.
         // (A second `format` field later would be a duplicate field, refused by the parse.)
-        return serde_json::from_slice(&bytes).map_err(|source| json_error(what, &bytes, source));
+        return serde_json::from_slice(bytes).map_err(|source| json_error(what, bytes, source));
     }
     let tag: Tag =
-        serde_json::from_slice(&bytes).map_err(|source| json_error(what, &bytes, source))?;
+        serde_json::from_slice(bytes).map_err(|source| json_error(what, bytes, source))?;
     let found = tag.format.unwrap_or_default();
     if found != expected {
         return Err(Error::FormatTag {
@@ -33,7 +36,7 @@ pub(crate) fn read_tagged<T: serde::de::DeserializeOwned>(
             expected,
         });
     }
-    serde_json::from_slice(&bytes).map_err(|source| json_error(what, &bytes, source))
+    serde_json::from_slice(bytes).map_err(|source| json_error(what, bytes, source))
 }
 
 /// The parser's error for document `what`, said plainly where serde's is misleading: a
@@ -139,6 +142,27 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("invalid length 2"), "{e}");
+    }
+
+    /// A document saved with a byte-order mark (Notepad writes one) is read; before, it was
+    /// refused as "expected value at line 1 column 1". Columns count from after the mark.
+    #[test]
+    fn a_byte_order_mark_before_a_document_is_skipped() {
+        for text in [
+            "\u{feff}{\"format\": \"test/points@1\", \"points\": [[1, 2, 3]]}",
+            "\u{feff}{\"points\": [[1, 2, 3]], \"format\": \"test/points@1\"}",
+        ] {
+            assert_eq!(read_points(text).unwrap().points, vec![[1.0, 2.0, 3.0]]);
+        }
+        let e = read_points("\u{feff}{\"format\": \"test/points@1\", \"points\": [[1, 2, 3, 4]]}")
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("line 1 column 50"), "{e}");
+        // Only one, and only at the start.
+        assert!(
+            read_points("\u{feff}\u{feff}{\"format\": \"test/points@1\", \"points\": []}").is_err()
+        );
+        assert!(read_points("{\"format\": \"test/points@1\", \"points\": []}\u{feff}").is_err());
     }
 
     #[test]

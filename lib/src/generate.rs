@@ -239,7 +239,11 @@ pub type QuadMesh = (Vec<[f64; 3]>, Vec<[usize; 4]>);
 
 /// Reads the vertices and quad faces of a Wavefront OBJ file (`v` and `f` records; `f` may
 /// use `v/vt/vn` forms and negative indices; other records are ignored). Every face must be a
-/// quad. Hand-written rather than with an OBJ crate so each error names its line.
+/// quad. A UTF-8 byte-order mark before the first line is skipped; a record whose keyword
+/// looks like a damaged `v` or `f` (a byte-order mark or another character outside printable
+/// ASCII in it, `v0.5`, `V`) is refused rather than ignored, since skipping a vertex shifts
+/// every later index onto the wrong one. Hand-written rather than with an OBJ crate so each
+/// error names its line.
 pub fn read_obj_quads(mut reader: impl Read) -> Result<QuadMesh> {
     let mut text = String::new();
     reader
@@ -250,7 +254,7 @@ pub fn read_obj_quads(mut reader: impl Read) -> Result<QuadMesh> {
         })?;
     let mut vertices = Vec::new();
     let mut faces = Vec::new();
-    for (n, line) in text.lines().enumerate() {
+    for (n, line) in crate::text::strip_bom_str(&text).lines().enumerate() {
         let at = || format!("OBJ line {}", n + 1);
         let line = line.split('#').next().unwrap_or("").trim();
         let mut words = line.split_whitespace();
@@ -297,7 +301,12 @@ pub fn read_obj_quads(mut reader: impl Read) -> Result<QuadMesh> {
                 }
                 faces.push(q);
             }
-            _ => {}
+            Some(keyword) => {
+                if let Some(problem) = crate::text::obj_keyword_problem(keyword) {
+                    return Err(Error::invalid(at(), problem));
+                }
+            }
+            None => {}
         }
     }
     if faces.is_empty() {
@@ -397,5 +406,61 @@ mod tests {
             let e = read_obj_quads(text.as_bytes()).unwrap_err().to_string();
             assert!(e.contains(needle), "{text:?}: {e}");
         }
+    }
+
+    /// A file saved with a byte-order mark reads as the same file without one. Before, the
+    /// first line's `\u{feff}v` was an unknown record: vertex 1 was dropped, `f 1 2 3 4` named
+    /// vertices 2 to 5, and an unused fifth vertex became a corner.
+    #[test]
+    fn a_byte_order_mark_before_the_first_line_is_skipped() {
+        let obj = "v 0 0 0\nv 0.3 0 0\nv 0.3 0.3 0\nv 0 0.3 0\nv 9 9 9\nf 1 2 3 4\n";
+        let plain = read_obj_quads(obj.as_bytes()).unwrap();
+        let marked = read_obj_quads(format!("\u{feff}{obj}").as_bytes()).unwrap();
+        assert_eq!(marked, plain);
+        assert_eq!(marked.0[0], [0.0, 0.0, 0.0]);
+        assert_eq!(marked.1, vec![[0, 1, 2, 3]]);
+        // The scene built from it names the unused vertex, as the unmarked file's does.
+        let scene = |text: &str| {
+            obj_scene(
+                text.as_bytes(),
+                1.0,
+                vec![0, 1],
+                Sensors::Outer,
+                ModuleParams::default(),
+            )
+        };
+        let e = scene(&format!("\u{feff}{obj}")).unwrap_err().to_string();
+        assert!(e.contains("vertex 4 is isolated"), "{e}");
+    }
+
+    #[test]
+    fn records_that_look_like_a_damaged_vertex_or_face_are_refused_naming_the_line() {
+        let quad = "v 0 0 0\nv 0.3 0 0\nv 0.3 0.3 0\nv 0 0.3 0\n";
+        for (text, needle) in [
+            // Two files joined: the second one's mark is in the middle.
+            (
+                format!("{quad}f 1 2 3 4\n\u{feff}{quad}f 5 6 7 8\n"),
+                "OBJ line 6: the record's keyword \"\\u{feff}v\" holds the character U+FEFF (a byte-order mark",
+            ),
+            (
+                format!("v0 0 0\n{quad}"),
+                "OBJ line 1: \"v0\" is not an OBJ keyword: a vertex",
+            ),
+            (
+                format!("{quad}f1 2 3 4\n"),
+                "OBJ line 5: \"f1\" is not an OBJ keyword: a face",
+            ),
+            (
+                format!("{quad}F 1 2 3 4\n"),
+                "OBJ line 5: \"F\" is not an OBJ keyword",
+            ),
+        ] {
+            let e = read_obj_quads(text.as_bytes()).unwrap_err().to_string();
+            assert!(e.contains(needle), "{text:?}: {e}");
+        }
+        // Unknown records that look like nothing else are ignored, as OBJ says.
+        let (v, f) =
+            read_obj_quads(format!("vx 1 2 3\nfoo bar\n{quad}f 1 2 3 4\n").as_bytes()).unwrap();
+        assert_eq!((v.len(), f.len()), (4, 1));
     }
 }

@@ -22,6 +22,7 @@ pub mod scene;
 pub mod sensing;
 pub mod solve;
 pub mod surface;
+mod text;
 pub mod topology;
 
 pub use error::{Error, Result};

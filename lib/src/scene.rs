@@ -243,6 +243,9 @@ mod tests {
         s.write(&mut out).unwrap();
         let again = Scene::read(out.as_slice()).unwrap();
         assert_eq!(again, s);
+        // Saved by an editor that writes a byte-order mark: the same scene.
+        let marked = Scene::read(format!("\u{feff}{GOOD}").as_bytes()).unwrap();
+        assert_eq!(marked, s);
     }
 
     #[test]

@@ -238,14 +238,17 @@ const STL_TRIANGLE: usize = 50;
 
 /// Reads an STL file, binary or ASCII. A binary STL is exactly `84 + 50 * count` bytes for the
 /// triangle count in its header; a file of that size is read as binary whatever its header
-/// says (binary headers may start with "solid" too). Any other file starting with "solid" is
-/// read as ASCII; anything else is refused, naming the count and the sizes.
+/// says (binary headers may start with "solid" too). Any other file starting with "solid"
+/// (after a byte-order mark, if any) is read as ASCII; anything else is refused, naming the
+/// count and the sizes.
 fn read_stl(bytes: &[u8]) -> Result<Raw> {
     let what = "target (STL)";
     let binary = binary_stl_size_problem(bytes);
     let Some(problem) = binary else {
         return Ok(read_binary_stl(bytes));
     };
+    // Only text has a byte-order mark: a binary header's first bytes are anyone's.
+    let bytes = crate::text::strip_bom(bytes);
     let ascii = bytes.starts_with(b"solid") && bytes.get(5).is_none_or(|b| b.is_ascii_whitespace());
     if !ascii {
         return Err(Error::invalid(what, problem));
@@ -355,13 +358,17 @@ fn grouped(n: u64) -> String {
     out
 }
 
+/// Reads an OBJ file's `v` and `f` records (polygons as triangle fans; `#` starts a comment;
+/// other records are ignored). A byte-order mark before the first line is skipped, and a
+/// record whose keyword looks like a damaged `v` or `f` is refused (`crate::text`).
 fn read_obj(bytes: &[u8]) -> Result<Raw> {
-    let text = std::str::from_utf8(bytes)
+    let text = std::str::from_utf8(crate::text::strip_bom(bytes))
         .map_err(|e| Error::invalid("target (OBJ)", format!("not UTF-8 text: {e}")))?;
     let mut positions: Vec<[f64; 3]> = Vec::new();
     let mut triangles = Vec::new();
     for (n, line) in text.lines().enumerate() {
         let what = || format!("target (OBJ) line {}", n + 1);
+        let line = line.split('#').next().unwrap_or("");
         let mut words = line.split_whitespace();
         match words.next() {
             Some("v") => {
@@ -400,7 +407,12 @@ fn read_obj(bytes: &[u8]) -> Result<Raw> {
                     triangles.push([face[0], face[k], face[k + 1]]);
                 }
             }
-            _ => {}
+            Some(keyword) => {
+                if let Some(problem) = crate::text::obj_keyword_problem(keyword) {
+                    return Err(Error::invalid(what(), problem));
+                }
+            }
+            None => {}
         }
     }
     Ok((positions, triangles))
@@ -484,6 +496,8 @@ struct PlyElement {
 
 fn read_ply(bytes: &[u8]) -> Result<Raw> {
     let what = "target (PLY)";
+    // A byte-order mark before the header's first line (the header is text in every PLY).
+    let bytes = crate::text::strip_bom(bytes);
     let end =
         find(bytes, b"end_header").ok_or_else(|| Error::invalid(what, "no end_header line"))?;
     let header = std::str::from_utf8(&bytes[..end])
@@ -1212,10 +1226,83 @@ mod tests {
             s + "endloop\nendfacet\n"
         };
         let body: String = STL_TRIANGLES.iter().map(facet).collect();
-        for head in ["solid square\n", "solid\n"] {
+        for head in [
+            "solid square\n",
+            "solid\n",
+            "\u{feff}solid square\n",
+            "\u{feff}solid\n",
+        ] {
             let text = format!("{head}{body}endsolid square\n");
             let m = TargetMesh::read(text.as_bytes(), MeshFormat::Stl, 1.0).unwrap();
             assert_eq!(m.triangles.len(), 3, "{head:?}");
         }
+    }
+
+    /// A text file saved with a byte-order mark reads as the same file without one; before,
+    /// the OBJ reader took the first line's `\u{feff}v` for an unknown record and dropped
+    /// vertex 1, so that every face index named the next vertex.
+    #[test]
+    fn a_leading_byte_order_mark_is_skipped_in_every_text_format() {
+        // A flat square and a fifth vertex no face uses, up at (9, 9, 9): dropping the first
+        // vertex makes it a corner.
+        let obj = "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nv 9 9 9\nf 1 2 3 4\n";
+        let plain = TargetMesh::read(obj.as_bytes(), MeshFormat::Obj, 1.0).unwrap();
+        let marked = format!("\u{feff}{obj}");
+        let m = TargetMesh::read(marked.as_bytes(), MeshFormat::Obj, 1.0).unwrap();
+        assert_eq!(m, plain);
+        assert!(m.positions.iter().all(|p| p[2] == 0.0), "{m:?}");
+        let ply = "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\nproperty float z\nelement face 1\nproperty list uchar int vertex_indices\nend_header\n0 0 0\n1 0 0\n1 1 0\n0 1 0\n4 0 1 2 3\n";
+        let p =
+            TargetMesh::read(format!("\u{feff}{ply}").as_bytes(), MeshFormat::Ply, 1.0).unwrap();
+        assert_eq!(
+            p,
+            TargetMesh::read(ply.as_bytes(), MeshFormat::Ply, 1.0).unwrap()
+        );
+        // A binary STL's header is not text: one starting with the mark's three bytes is still
+        // read whole as binary, not shifted by three.
+        let mut header = crate::text::BOM.to_vec();
+        header.extend_from_slice(b"solid exported");
+        let b = TargetMesh::read(
+            binary_stl(&header, 3, &STL_TRIANGLES).as_slice(),
+            MeshFormat::Stl,
+            1.0,
+        )
+        .unwrap();
+        assert_eq!(b.triangles.len(), 3);
+    }
+
+    /// The tester's file: a flat 1.5 m x 1.8 m rectangle saved with a mark, and an apex
+    /// vertex no face uses; it read as a surface peaking 0.5 m up.
+    #[test]
+    fn a_marked_target_keeps_its_first_vertex() {
+        let obj = "\u{feff}v 0 0 0\nv 1.5 0 0\nv 1.5 1.8 0\nv 0 1.8 0\nv 0.75 0.9 0.5\nf 1 2 3 4\n";
+        let m = TargetMesh::read(obj.as_bytes(), MeshFormat::Obj, 1.0).unwrap();
+        assert!(m.positions.iter().all(|p| p[2] == 0.0), "{m:?}");
+        assert!((m.area() - 1.5 * 1.8).abs() < 1e-12);
+    }
+
+    #[test]
+    fn obj_records_that_look_like_a_damaged_vertex_or_face_are_refused() {
+        // A mark in the middle (two files joined), a lost space, an upper-case keyword.
+        for (text, needle) in [
+            (
+                "v 0 0 0\nv 1 0 0\n\u{feff}v 1 1 0\nf 1 2 3\n",
+                "target (OBJ) line 3: the record's keyword \"\\u{feff}v\" holds the character U+FEFF",
+            ),
+            (
+                "v 0 0 0\nv0.5 1 0\n",
+                "line 2: \"v0.5\" is not an OBJ keyword",
+            ),
+            ("V 0 0 0\n", "line 1: \"V\" is not an OBJ keyword"),
+        ] {
+            let err = TargetMesh::read(text.as_bytes(), MeshFormat::Obj, 1.0)
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(needle), "{text:?}: {err}");
+        }
+        // Records a reader need not know are still ignored, and comments too.
+        let obj = "o square\nvt 0 0\nvx 1 2 3\n# caf\u{e9}\nv 0 0 0 # first\nv 1 0 0\nv 0 1 0\nf 1 2 3 # one\n";
+        let m = TargetMesh::read(obj.as_bytes(), MeshFormat::Obj, 1.0).unwrap();
+        assert_eq!(m.triangles.len(), 1);
     }
 }
