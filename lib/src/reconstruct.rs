@@ -604,9 +604,10 @@ impl Reconstructor {
         };
         if all_finite {
             // The model has no contact: a form that passes through itself is said to be one.
-            let found = crate::overlap::overlaps(
+            let found = crate::overlap::overlaps_with_members(
                 self.scene.topology(),
                 &vertices,
+                &members,
                 self.scene.module.vertex_radius,
             );
             warnings.extend(found.warnings());

@@ -519,3 +519,38 @@ fn a_member_read_longer_than_its_anchors_allow_bows_out_and_meets_its_lengths() 
         .fold(0.0, f64::max);
     assert!(rise > 0.01, "rise {rise} m");
 }
+
+/// The tester's twisted face (`f 1 2 3 4` over (0, 0), (0.3, 0), (0, 0.3), (0.3, 0.3), every
+/// band at 5 cm) converges with its vertices 80 mm or more apart and its corners near 14 deg,
+/// members 1 and 3 crossing a fraction of a millimetre apart: it used to be returned without
+/// a word; the geometry now says that it passes through itself, naming the members.
+#[test]
+fn a_face_twisted_through_itself_is_flagged_naming_its_crossing_members() {
+    let scene = meshtwin::generate::obj_scene(
+        "v 0 0 0\nv 0.3 0 0\nv 0 0.3 0\nv 0.3 0.3 0\nf 1 2 3 4\n".as_bytes(),
+        1.0,
+        vec![0, 1],
+        Sensors::OuterInner,
+        meshtwin::ModuleParams::default(),
+    )
+    .unwrap();
+    let band = r#"{"outer": [0.05, 0.05], "inner": [0.05, 0.05]}"#;
+    let frame = Frame::read(
+        format!(r#"{{"format": "meshtwin/frame@1", "edges": [{band}, {band}, {band}, {band}]}}"#)
+            .as_bytes(),
+    )
+    .unwrap();
+    let g = reconstruct(&scene, &frame, &Options::default()).unwrap();
+    assert!(g.converged, "{:?}", g.warnings);
+    let crossing: Vec<&String> = g
+        .warnings
+        .iter()
+        .filter(|w| w.contains("opposite members come closer than two cylinder radii"))
+        .collect();
+    assert_eq!(crossing.len(), 1, "{:?}", g.warnings);
+    assert!(
+        crossing[0].starts_with("the form passes through itself: 1 face(s)")
+            && crossing[0].contains("face 0: members 1 and 3"),
+        "{crossing:?}"
+    );
+}

@@ -351,10 +351,15 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
     };
     // A prediction no built mesh can take (the model has no contact) is said to be one.
     warnings.extend(
-        crate::overlap::overlaps(scene.topology(), &geometry.vertices, p.vertex_radius)
-            .warnings()
-            .into_iter()
-            .map(|w| format!("the prediction: {w}")),
+        crate::overlap::overlaps_with_members(
+            scene.topology(),
+            &geometry.vertices,
+            &geometry.members,
+            p.vertex_radius,
+        )
+        .warnings()
+        .into_iter()
+        .map(|w| format!("the prediction: {w}")),
     );
     let report = report::build(
         scene,
