@@ -7,6 +7,7 @@
 // Index loops over 3-vectors and small blocks read closer to the formulas they implement.
 #![allow(clippy::needless_range_loop)]
 
+pub mod buildable;
 pub mod error;
 pub mod export;
 mod format;

@@ -140,46 +140,57 @@ fn angle(a: V3, b: V3) -> Option<f64> {
     (a.norm() > 0.0 && b.norm() > 0.0).then(|| a.cross(&b).norm().atan2(a.dot(&b)))
 }
 
-/// The self-intersections of the form with vertex centres `vertices` over `topology`, for
-/// vertex cylinders of radius `radius` (metres). Non-finite positions are skipped.
-pub fn overlaps(topology: &Topology, vertices: &[[f64; 3]], radius: f64) -> Overlaps {
-    let mut found = Overlaps::default();
-    let reach = 2.0 * radius;
-    if reach > 0.0 && reach.is_finite() {
-        // Cells are a filter only (every pair found is measured), so coordinates far beyond
-        // any room (or a radius far below any module) may share the saturated end cells.
-        let cell = |p: [f64; 3]| p.map(|c| ((c / reach).floor() as i64).clamp(-(1 << 52), 1 << 52));
-        let mut grid: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
-        for (v, p) in vertices.iter().enumerate() {
-            if p.iter().all(|c| c.is_finite()) {
-                grid.entry(cell(*p)).or_default().push(v);
-            }
+/// The vertex pairs `(a, b, distance)`, `a < b`, whose positions are closer than `reach`
+/// (none when `reach` is not a positive number), by a uniform grid of cells `reach` wide:
+/// linear in the vertices. Non-finite positions are skipped.
+pub(crate) fn close_pairs(vertices: &[[f64; 3]], reach: f64) -> Vec<(usize, usize, f64)> {
+    let mut pairs = Vec::new();
+    if !(reach > 0.0 && reach.is_finite()) {
+        return pairs;
+    }
+    // Cells are a filter only (every pair found is measured), so coordinates far beyond
+    // any room (or a radius far below any module) may share the saturated end cells.
+    let cell = |p: [f64; 3]| p.map(|c| ((c / reach).floor() as i64).clamp(-(1 << 52), 1 << 52));
+    let mut grid: HashMap<[i64; 3], Vec<usize>> = HashMap::new();
+    for (v, p) in vertices.iter().enumerate() {
+        if p.iter().all(|c| c.is_finite()) {
+            grid.entry(cell(*p)).or_default().push(v);
         }
-        for (v, p) in vertices.iter().enumerate() {
-            if !p.iter().all(|c| c.is_finite()) {
-                continue;
-            }
-            let c = cell(*p);
-            for dx in -1..=1 {
-                for dy in -1..=1 {
-                    for dz in -1..=1 {
-                        let Some(list) = grid.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
-                            continue;
-                        };
-                        for &u in list {
-                            if u > v {
-                                let d = (v3(vertices[u]) - v3(*p)).norm();
-                                if d < reach {
-                                    found.close_vertices.push((v, u, d));
-                                }
+    }
+    for (v, p) in vertices.iter().enumerate() {
+        if !p.iter().all(|c| c.is_finite()) {
+            continue;
+        }
+        let c = cell(*p);
+        for dx in -1..=1 {
+            for dy in -1..=1 {
+                for dz in -1..=1 {
+                    let Some(list) = grid.get(&[c[0] + dx, c[1] + dy, c[2] + dz]) else {
+                        continue;
+                    };
+                    for &u in list {
+                        if u > v {
+                            let d = (v3(vertices[u]) - v3(*p)).norm();
+                            if d < reach {
+                                pairs.push((v, u, d));
                             }
                         }
                     }
                 }
             }
         }
-        found.close_vertices.sort_by_key(|&(a, b, _)| (a, b));
     }
+    pairs.sort_by_key(|&(a, b, _)| (a, b));
+    pairs
+}
+
+/// The self-intersections of the form with vertex centres `vertices` over `topology`, for
+/// vertex cylinders of radius `radius` (metres). Non-finite positions are skipped.
+pub fn overlaps(topology: &Topology, vertices: &[[f64; 3]], radius: f64) -> Overlaps {
+    let mut found = Overlaps {
+        close_vertices: close_pairs(vertices, 2.0 * radius),
+        ..Overlaps::default()
+    };
     let finite = |q: &[usize]| q.iter().all(|&v| vertices[v].iter().all(|c| c.is_finite()));
     let mut normal = vec![None; topology.faces().len()];
     for (f, q) in topology.faces().iter().enumerate() {
