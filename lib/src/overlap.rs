@@ -118,7 +118,7 @@ impl Overlaps {
             .min_by(|x, y| x.distance.total_cmp(&y.distance))
         {
             out.push(format!(
-                "the form passes through itself: {} face(s) whose opposite members come closer than two cylinder radii (face {}: {} {:.1} mm apart); the face is twisted through itself",
+                "the form passes through itself: {} face(s) whose opposite members come closer than two cylinder radii (face {}, {}: {:.1} mm apart); the face is twisted through itself",
                 self.crossing_members.len(),
                 c.face,
                 c.sides(),
@@ -490,7 +490,7 @@ mod tests {
         assert!(
             w.iter().any(
                 |w| w.contains("1 face(s) whose opposite members come closer")
-                    && w.contains("face 0: members 1 and 3 0.2 mm apart")
+                    && w.contains("face 0, members 1 and 3: 0.2 mm apart")
             ),
             "{w:?}"
         );
@@ -529,7 +529,10 @@ mod tests {
         assert_eq!(o.crossing_members.len(), 1, "{o:?}");
         assert!(o.crossing_members[0].distance < 1e-12);
         let w = o.warnings().join("; ");
-        assert!(w.contains("face 0: the frame side 0-1 and member 1"), "{w}");
+        assert!(
+            w.contains("face 0, the frame side 0-1 and member 1: 0.0 mm apart"),
+            "{w}"
+        );
     }
 
     #[test]

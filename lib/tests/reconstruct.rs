@@ -550,7 +550,7 @@ fn a_face_twisted_through_itself_is_flagged_naming_its_crossing_members() {
     assert_eq!(crossing.len(), 1, "{:?}", g.warnings);
     assert!(
         crossing[0].starts_with("the form passes through itself: 1 face(s)")
-            && crossing[0].contains("face 0: members 1 and 3"),
+            && crossing[0].contains("face 0, members 1 and 3: "),
         "{crossing:?}"
     );
 }
