@@ -228,6 +228,34 @@ fn generate_obj(obj: &str, extra: &[&str]) -> (bool, String, Option<meshtwin::Sc
     )
 }
 
+/// Meshes T-Modules cannot build are generated, with a warning naming what is wrong; a clean
+/// mesh gets none.
+#[test]
+fn an_obj_that_t_modules_cannot_build_is_warned_of() {
+    let scaled = ["--anchors", "0,1,2", "--scale", "0.001"];
+    let (ok, err, _) = generate_obj(OBJ_MM, &scaled);
+    assert!(ok && !err.contains("WARN"), "{err}");
+    // A bowtie face, and no anchors.
+    let bowtie = "v 0 0 0\nv 0.3 0 0\nv 0 0.3 0\nv 0.3 0.3 0\nf 1 2 3 4\n";
+    let (ok, err, scene) = generate_obj(bowtie, &[]);
+    assert!(ok && scene.is_some(), "{err}");
+    assert!(
+        err.contains("1 face crosses itself in its own plane (face 0)")
+            && err.contains("the scene has no anchors"),
+        "{err}"
+    );
+    // Two quads sharing an edge by position only.
+    let two = "v 0 0 0\nv 0.3 0 0\nv 0.3 0.3 0\nv 0 0.3 0\nv 0.3 0 0\nv 0.6 0 0\nv 0.6 0.3 0\nv 0.3 0.3 0\n\
+               f 1 2 3 4\nf 5 6 7 8\n";
+    let (ok, err, _) = generate_obj(two, &["--anchors", "0,3"]);
+    assert!(ok, "{err}");
+    assert!(
+        err.contains("2 vertex pairs are closer than 1 mm")
+            && err.contains("(the part of vertex 4: 4 vertices)"),
+        "{err}"
+    );
+}
+
 #[test]
 fn an_obj_in_millimetres_is_warned_of_and_scaled_on_request() {
     let (ok, err, scene) = generate_obj(OBJ_MM, &["--anchors", "0,1,2"]);
