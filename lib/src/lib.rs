@@ -7,6 +7,7 @@
 // Index loops over 3-vectors and small blocks read closer to the formulas they implement.
 #![allow(clippy::needless_range_loop)]
 
+pub mod buildable;
 pub mod error;
 pub mod export;
 mod format;
@@ -22,6 +23,7 @@ pub mod scene;
 pub mod sensing;
 pub mod solve;
 pub mod surface;
+mod text;
 pub mod topology;
 
 pub use error::{Error, Result};
