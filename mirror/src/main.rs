@@ -57,25 +57,10 @@ fn main() -> std::process::ExitCode {
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("Error: {}", causes(&e).join("\n  because: "));
+            eprintln!("Error: {}", cmd::causes(&e).join("\n  because: "));
             std::process::ExitCode::FAILURE
         }
     }
-}
-
-/// The error's chain of causes, each once: a cause whose text the one before it already
-/// ends with (a library error that prints its source and also returns it as its source) is
-/// left out.
-fn causes(e: &anyhow::Error) -> Vec<String> {
-    let mut out: Vec<String> = Vec::new();
-    for cause in e.chain() {
-        let text = cause.to_string();
-        if out.last().is_some_and(|last| last.ends_with(&text)) {
-            continue;
-        }
-        out.push(text);
-    }
-    out
 }
 
 fn run() -> Result<()> {
@@ -109,7 +94,7 @@ fn run() -> Result<()> {
 
 #[cfg(test)]
 mod tests {
-    use super::causes;
+    use super::cmd::causes;
 
     #[test]
     fn a_cause_already_printed_is_left_out() {

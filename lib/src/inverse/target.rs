@@ -83,7 +83,10 @@ impl TargetMesh {
             MeshFormat::Glb => read_glb(&bytes)?,
         };
         if !(scale.is_finite() && scale > 0.0) {
-            return Err(Error::invalid(&what, format!("scale {scale} must be > 0")));
+            return Err(Error::invalid(
+                &what,
+                format!("scale {scale} must be a positive finite number"),
+            ));
         }
         let positions = positions
             .into_iter()

@@ -96,6 +96,18 @@ fn sensors(outer_only: bool) -> Sensors {
     }
 }
 
+/// A length as a warning shows it: millimetres to the micrometre, metres to the millimetre,
+/// scientific where neither says anything (0.3 mm modules once read "0.000 m").
+fn metres(x: f64) -> String {
+    if (1e-3..1e4).contains(&x) {
+        format!("{x:.3} m")
+    } else if (1e-6..1e-3).contains(&x) {
+        format!("{:.3} mm", x * 1e3)
+    } else {
+        format!("{x:.3e} m")
+    }
+}
+
 /// Warns when modules of the scene's starting geometry are shorter or longer than a T-Module
 /// reaches (anchors hold their positions; a whole scene out of range is usually a file in
 /// millimetres), with the `--scale` hint when the scene came `from_file`.
@@ -114,12 +126,12 @@ fn warn_outside_module_range(scene: &Scene, from_file: bool) {
         ""
     };
     tracing::warn!(
-        "{} of {} modules are {:.3} m (edge {short_e}) to {:.3} m (edge {long_e}) vertex to vertex \
+        "{} of {} modules are {} (edge {short_e}) to {} (edge {long_e}) vertex to vertex \
          in the scene, outside the T-Module's {}..{} m: anchors hold these positions{hint}",
         out.len(),
         scene.edge_count(),
-        short,
-        long,
+        metres(short),
+        metres(long),
         m.min_length,
         m.max_length
     );

@@ -20,3 +20,18 @@ pub mod simulate;
 pub mod snapshot;
 #[cfg(feature = "zenoh")]
 pub mod studio;
+
+/// The error's chain of causes, each once: a cause whose text the one before it already
+/// ends with (a library error that prints its source and also returns it as its source) is
+/// left out. How the command prints an error, and a warning that carries one.
+pub fn causes(e: &anyhow::Error) -> Vec<String> {
+    let mut out: Vec<String> = Vec::new();
+    for cause in e.chain() {
+        let text = cause.to_string();
+        if out.last().is_some_and(|last| last.ends_with(&text)) {
+            continue;
+        }
+        out.push(text);
+    }
+    out
+}

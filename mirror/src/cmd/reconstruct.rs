@@ -140,7 +140,9 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
             ),
             mode.quantisation_mm
                 .map_or("an unknown distance".to_string(), |q| format!(
-                    "{q:.1} mm RMS"
+                    // An RMS is never negative: `+ 0.0` shows a negative zero as 0.0.
+                    "{:.1} mm RMS",
+                    q.abs() + 0.0
                 ))
         );
     }

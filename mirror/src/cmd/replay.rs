@@ -28,6 +28,14 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         .with_context(|| format!("cannot open {}", args.file.display()))?;
     let rec = read_recording(BufReader::new(f))
         .with_context(|| format!("recording {}", args.file.display()))?;
+    if rec.frames.is_empty() && !rec.torn.is_empty() {
+        // Only torn lines: no interrupted recording of frames, a file that never held one.
+        anyhow::bail!(
+            "recording {}: no frame in it; its {} line(s) are none of them a frame@1 document",
+            args.file.display(),
+            rec.torn.len()
+        );
+    }
     if !rec.torn.is_empty() {
         let lines: Vec<String> = rec.torn.iter().map(|l| l.to_string()).collect();
         eprintln!(
@@ -80,6 +88,23 @@ fn schedule(t: impl Iterator<Item = f64>, mut long: impl FnMut(usize, f64)) -> V
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_file_of_no_frame_is_an_error_not_an_empty_replay() {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join("notes.txt");
+        std::fs::write(&file, "not a recording\nat all\n").unwrap();
+        let err = run(&ReplayArgs {
+            file: file.clone(),
+            fast: true,
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(
+            err.contains("no frame in it") && err.contains("notes.txt"),
+            "{err}"
+        );
+    }
 
     #[test]
     fn long_and_backward_gaps_are_bounded() {

@@ -151,7 +151,7 @@ pub fn list(dir: &Path) -> Result<(Vec<Entry>, Vec<String>)> {
         });
         match checked {
             Ok(e) => entries.push(e),
-            Err(e) => problems.push(format!("{e:#}")),
+            Err(e) => problems.push(super::causes(&e).join(": ")),
         }
     }
     entries.sort_by(|a, b| a.time.cmp(&b.time).then_with(|| a.name.cmp(&b.name)));
@@ -292,6 +292,9 @@ mod tests {
         assert_eq!(entries.len(), 1);
         assert_eq!(problems.len(), 1);
         assert!(problems[0].contains("broken.snapshot.json"), "{problems:?}");
+        // Its cause once, not the library error's text and then its source's again.
+        let cause = "EOF while parsing";
+        assert_eq!(problems[0].matches(cause).count(), 1, "{problems:?}");
         // A renamed file does not pass for another snapshot.
         fs::copy(
             tmp.path().join("good.snapshot.json"),
