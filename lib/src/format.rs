@@ -58,7 +58,45 @@ fn json_error(what: &'static str, bytes: &[u8], source: serde_json::Error) -> Er
             );
         }
     }
+    if source.is_syntax()
+        && let Some(offset) = byte_offset(bytes, source.line(), source.column())
+        && let Some(number) = overflowing_number(bytes, offset)
+    {
+        return Error::invalid(
+            what,
+            format!(
+                "the number {number} at line {} column {} is beyond what a double holds \
+                 (about 1.8e308)",
+                source.line(),
+                source.column()
+            ),
+        );
+    }
     Error::Json { what, source }
+}
+
+/// The number literal around byte `offset` (where serde_json stopped) when it is one too
+/// large for a double: serde_json reports such a literal as "expected value" or "number out
+/// of range", neither of which names it.
+fn overflowing_number(bytes: &[u8], offset: usize) -> Option<String> {
+    let is_num = |b: u8| b.is_ascii_digit() || matches!(b, b'e' | b'E' | b'+' | b'-' | b'.');
+    // The run of number characters that holds the offset or ends just before it.
+    let at = if bytes.get(offset).copied().is_some_and(is_num) {
+        offset
+    } else {
+        offset.checked_sub(1).filter(|&o| is_num(bytes[o]))?
+    };
+    let start = bytes[..at]
+        .iter()
+        .rposition(|&b| !is_num(b))
+        .map_or(0, |p| p + 1);
+    let end = bytes[at..]
+        .iter()
+        .position(|&b| !is_num(b))
+        .map_or(bytes.len(), |p| at + p);
+    let text = std::str::from_utf8(&bytes[start..end]).ok()?;
+    let value: f64 = text.parse().ok()?;
+    value.is_infinite().then(|| text.to_string())
 }
 
 /// The byte offset of serde_json's 1-based `line` and `column` (a column counts bytes), or
@@ -142,6 +180,40 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("invalid length 2"), "{e}");
+    }
+
+    /// A number beyond a double's range is named, where it is, not "expected value"; a big
+    /// but finite one still reads.
+    #[test]
+    fn a_number_too_large_for_a_double_is_named() {
+        for (text, number) in [
+            (
+                r#"{"format": "test/points@1", "points": [[1, 1e400, 3]]}"#,
+                "1e400",
+            ),
+            (
+                r#"{"format": "test/points@1", "points": [[1, 2, -2.5E+999]]}"#,
+                "-2.5E+999",
+            ),
+            (
+                r#"{"points": [[1e309, 2, 3]], "format": "test/points@1"}"#,
+                "1e309",
+            ),
+        ] {
+            let e = read_points(text).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("the number {number} at line 1 column"))
+                    && e.contains("beyond what a double holds"),
+                "{text}: {e}"
+            );
+        }
+        let ok = read_points(r#"{"format": "test/points@1", "points": [[1e300, 2, 3]]}"#);
+        assert_eq!(ok.unwrap().points[0][0], 1e300);
+        // Other syntax errors keep serde's words.
+        let e = read_points(r#"{"format": "test/points@1", "points": [[1, x, 3]]}"#)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("expected value"), "{e}");
     }
 
     /// A document saved with a byte-order mark (Notepad writes one) is read; before, it was
