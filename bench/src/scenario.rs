@@ -274,7 +274,10 @@ impl Scenario {
     pub fn read(path: &Path) -> Result<Self> {
         let text = std::fs::read_to_string(path)
             .map_err(|e| BenchError::Io(format!("{}: {e}", path.display())))?;
-        let tag: serde_json::Value = serde_json::from_str(&text)
+        // A byte-order mark before the document (Notepad writes one) is skipped, as the
+        // library's documents skip it.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
+        let tag: serde_json::Value = serde_json::from_str(text)
             .map_err(|e| BenchError::Scenario(format!("{}: {e}", path.display())))?;
         let found = tag.get("format").and_then(|f| f.as_str()).unwrap_or("");
         if found != SCENARIO_FORMAT {
@@ -283,7 +286,7 @@ impl Scenario {
                 path.display()
             )));
         }
-        let doc: ScenarioDoc = serde_json::from_str(&text)
+        let doc: ScenarioDoc = serde_json::from_str(text)
             .map_err(|e| BenchError::Scenario(format!("{}: {e}", path.display())))?;
         if !(doc.anchor_falloff.is_finite() && doc.anchor_falloff >= 0.0) {
             return Err(BenchError::Scenario(format!(

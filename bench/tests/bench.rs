@@ -349,3 +349,18 @@ fn a_cached_ground_truth_is_reused_only_for_the_same_inputs() {
     }
     assert!(!dir.path().join("small.truth.json").exists());
 }
+
+#[test]
+fn a_scenario_saved_with_a_byte_order_mark_reads_as_without() {
+    let dir = tempfile::tempdir().unwrap();
+    write_scene(dir.path());
+    let plain = Scenario::read(&write(dir.path(), "plain.scenario.json", SMALL)).unwrap();
+    let marked = Scenario::read(&write(
+        dir.path(),
+        "marked.scenario.json",
+        &format!("\u{feff}{SMALL}"),
+    ))
+    .unwrap();
+    assert_eq!(plain.scene.vertices, marked.scene.vertices);
+    assert_eq!(plain.name, marked.name);
+}
