@@ -254,7 +254,7 @@ pub fn read_obj_quads(mut reader: impl Read) -> Result<QuadMesh> {
         })?;
     let mut vertices = Vec::new();
     let mut faces = Vec::new();
-    for (n, line) in crate::text::strip_bom_str(&text).lines().enumerate() {
+    for (n, line) in crate::text::obj_records(crate::text::strip_bom_str(&text)) {
         let at = || format!("OBJ line {}", n + 1);
         let line = line.split('#').next().unwrap_or("").trim();
         let mut words = line.split_whitespace();

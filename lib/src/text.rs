@@ -16,6 +16,39 @@ pub(crate) fn strip_bom_str(text: &str) -> &str {
     text.strip_prefix('\u{feff}').unwrap_or(text)
 }
 
+/// The records of an OBJ text, each with the index (0-based) of the line it starts on: its
+/// lines, where a line that ends with a backslash goes on in the next (OBJ's line
+/// continuation, which some exporters use for long faces). A record on one line is borrowed.
+pub(crate) fn obj_records(text: &str) -> Vec<(usize, std::borrow::Cow<'_, str>)> {
+    let mut records = Vec::new();
+    let mut open: Option<(usize, String)> = None;
+    for (n, line) in text.lines().enumerate() {
+        let (body, continues) = match line.trim_end().strip_suffix('\\') {
+            Some(body) => (body, true),
+            None => (line, false),
+        };
+        match (open.take(), continues) {
+            (Some((first, mut joined)), true) => {
+                joined.push(' ');
+                joined.push_str(body);
+                open = Some((first, joined));
+            }
+            (Some((first, mut joined)), false) => {
+                joined.push(' ');
+                joined.push_str(body);
+                records.push((first, joined.into()));
+            }
+            (None, true) => open = Some((n, body.to_string())),
+            (None, false) => records.push((n, body.into())),
+        }
+    }
+    // A continuation on the last line continues into nothing: the record ends there.
+    if let Some((first, joined)) = open {
+        records.push((first, joined.into()));
+    }
+    records
+}
+
 /// Why an OBJ record whose keyword `keyword` the reader does not use must not be ignored, or
 /// `None` when it may be (OBJ's rule for records a reader does not know, as `vt`, `vn`, `o`,
 /// `g`, `usemtl`, or a tool's own).
@@ -64,6 +97,25 @@ pub(crate) fn obj_keyword_problem(keyword: &str) -> Option<String> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_backslash_continues_an_obj_record_on_the_next_line() {
+        let text = "v 0 0 0\nf 1 2 \\\n  3 4\n# c\nf 5 \\\n6 \\\n7\nv 1 1 1 \\";
+        let records: Vec<(usize, String)> = obj_records(text)
+            .into_iter()
+            .map(|(n, r)| (n, r.split_whitespace().collect::<Vec<_>>().join(" ")))
+            .collect();
+        assert_eq!(
+            records,
+            vec![
+                (0, "v 0 0 0".to_string()),
+                (1, "f 1 2 3 4".to_string()),
+                (3, "# c".to_string()),
+                (4, "f 5 6 7".to_string()),
+                (7, "v 1 1 1".to_string()),
+            ]
+        );
+    }
 
     #[test]
     fn a_leading_bom_is_stripped_and_nothing_else() {

@@ -369,7 +369,7 @@ fn read_obj(bytes: &[u8]) -> Result<Raw> {
         .map_err(|e| Error::invalid("target (OBJ)", format!("not UTF-8 text: {e}")))?;
     let mut positions: Vec<[f64; 3]> = Vec::new();
     let mut triangles = Vec::new();
-    for (n, line) in text.lines().enumerate() {
+    for (n, line) in crate::text::obj_records(text) {
         let what = || format!("target (OBJ) line {}", n + 1);
         let line = line.split('#').next().unwrap_or("");
         let mut words = line.split_whitespace();
