@@ -272,6 +272,17 @@ fn an_obj_in_millimetres_is_warned_of_and_scaled_on_request() {
     assert!(scene.edges_outside_module_range().is_empty());
     assert!((scene.vertices[8][0] - 0.6).abs() < 1e-12);
     assert_eq!(scene.anchors, vec![0, 1, 2]);
+    // Spaces around the indices, as a shell user types them, are allowed; a non-index is
+    // named.
+    let spaced = generate_obj(OBJ_MM, &["--anchors= 0, 1 ,2", "--scale", "0.001"]);
+    assert_eq!(
+        spaced.2.map(|s| s.anchors),
+        Some(vec![0, 1, 2]),
+        "{}",
+        spaced.1
+    );
+    let (ok, err, _) = generate_obj(OBJ_MM, &["--anchors=0,x"]);
+    assert!(!ok && err.contains("\"x\" is not a vertex index"), "{err}");
     for bad in ["0", "-0.001", "nan"] {
         let (ok, err, scene) = generate_obj(OBJ_MM, &[&format!("--scale={bad}")]);
         assert!(

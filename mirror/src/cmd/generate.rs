@@ -51,8 +51,8 @@ pub enum GenerateKind {
     Obj {
         /// The OBJ file.
         file: PathBuf,
-        /// Anchored vertex indices (0-based), comma separated.
-        #[arg(long, value_delimiter = ',')]
+        /// Anchored vertex indices (0-based), comma separated (spaces around them allowed).
+        #[arg(long, value_delimiter = ',', value_parser = vertex_index)]
         anchors: Vec<usize>,
         /// Only outer bands carry sensors.
         #[arg(long)]
@@ -94,6 +94,13 @@ fn sensors(outer_only: bool) -> Sensors {
     } else {
         Sensors::OuterInner
     }
+}
+
+/// A vertex index of `--anchors`, spaces around it allowed (`--anchors "0, 5"`).
+fn vertex_index(s: &str) -> Result<usize, String> {
+    s.trim()
+        .parse()
+        .map_err(|e| format!("{s:?} is not a vertex index (0, 1, 2, ...): {e}"))
 }
 
 /// A length as a warning shows it: millimetres to the micrometre, metres to the millimetre,
