@@ -60,6 +60,25 @@ fn json_error(what: &'static str, bytes: &[u8], source: serde_json::Error) -> Er
     }
     if source.is_syntax()
         && let Some(offset) = byte_offset(bytes, source.line(), source.column())
+    {
+        // Python's `json.dump` writes these for a float that is not finite; JSON has none.
+        let rest = &bytes[offset.saturating_sub(1)..];
+        if let Some(word) = ["-Infinity", "Infinity", "NaN"]
+            .into_iter()
+            .find(|w| rest.starts_with(w.as_bytes()) || bytes[offset..].starts_with(w.as_bytes()))
+        {
+            return Error::invalid(
+                what,
+                format!(
+                    "{word} at line {} column {} is no JSON number: every number must be finite",
+                    source.line(),
+                    source.column()
+                ),
+            );
+        }
+    }
+    if source.is_syntax()
+        && let Some(offset) = byte_offset(bytes, source.line(), source.column())
         && let Some(number) = overflowing_number(bytes, offset)
     {
         return Error::invalid(
@@ -209,6 +228,26 @@ mod tests {
         }
         let ok = read_points(r#"{"format": "test/points@1", "points": [[1e300, 2, 3]]}"#);
         assert_eq!(ok.unwrap().points[0][0], 1e300);
+        for (text, word) in [
+            (
+                r#"{"format": "test/points@1", "points": [[1, Infinity, 3]]}"#,
+                "Infinity",
+            ),
+            (
+                r#"{"format": "test/points@1", "points": [[1, 2, -Infinity]]}"#,
+                "-Infinity",
+            ),
+            (
+                r#"{"format": "test/points@1", "points": [[NaN, 2, 3]]}"#,
+                "NaN",
+            ),
+        ] {
+            let e = read_points(text).unwrap_err().to_string();
+            assert!(
+                e.contains(&format!("{word} at line 1 column")) && e.contains("no JSON number"),
+                "{text}: {e}"
+            );
+        }
         // Other syntax errors keep serde's words.
         let e = read_points(r#"{"format": "test/points@1", "points": [[1, x, 3]]}"#)
             .unwrap_err()
