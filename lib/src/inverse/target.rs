@@ -252,7 +252,11 @@ fn read_stl(bytes: &[u8]) -> Result<Raw> {
     };
     // Only text has a byte-order mark: a binary header's first bytes are anyone's.
     let bytes = crate::text::strip_bom(bytes);
-    let ascii = bytes.starts_with(b"solid") && bytes.get(5).is_none_or(|b| b.is_ascii_whitespace());
+    // Keywords in any case: some exporters write `SOLID`, `FACET`, `VERTEX`.
+    let ascii = bytes
+        .get(..5)
+        .is_some_and(|h| h.eq_ignore_ascii_case(b"solid"))
+        && bytes.get(5).is_none_or(|b| b.is_ascii_whitespace());
     if !ascii {
         return Err(Error::invalid(what, problem));
     }
@@ -266,12 +270,18 @@ fn read_stl(bytes: &[u8]) -> Result<Raw> {
             ),
         ));
     }
-    // stl_io's ASCII reader wants "solid " with a space; a bare "solid" line is as valid.
-    let text: std::borrow::Cow<[u8]> = if bytes.starts_with(b"solid ") {
-        bytes.into()
-    } else {
-        [b"solid ".as_slice(), &bytes[5..]].concat().into()
-    };
+    // stl_io's ASCII reader wants "solid " with a space (a bare "solid" line is as valid)
+    // and lower-case keywords; numbers read the same in either case (`1E-3`), and the
+    // solid's name is not kept.
+    let text: std::borrow::Cow<[u8]> =
+        if bytes.starts_with(b"solid ") && !bytes.iter().any(|b| b.is_ascii_uppercase()) {
+            bytes.into()
+        } else {
+            [b"solid ".as_slice(), &bytes[5..]]
+                .concat()
+                .to_ascii_lowercase()
+                .into()
+        };
     let mesh = stl_io::read_stl(&mut Cursor::new(text)).map_err(|e| {
         Error::invalid(
             what,
@@ -1239,6 +1249,13 @@ mod tests {
             let m = TargetMesh::read(text.as_bytes(), MeshFormat::Stl, 1.0).unwrap();
             assert_eq!(m.triangles.len(), 3, "{head:?}");
         }
+        // Upper-case keywords, as some exporters write them, read as the same mesh.
+        let lower = format!("solid square\n{body}endsolid square\n");
+        let upper = lower.to_ascii_uppercase();
+        let a = TargetMesh::read(lower.as_bytes(), MeshFormat::Stl, 1.0).unwrap();
+        let b = TargetMesh::read(upper.as_bytes(), MeshFormat::Stl, 1.0).unwrap();
+        assert_eq!(a.positions, b.positions);
+        assert_eq!(a.triangles, b.triangles);
     }
 
     /// A text file saved with a byte-order mark reads as the same file without one; before,
