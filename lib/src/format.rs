@@ -61,6 +61,7 @@ fn json_error(what: &'static str, bytes: &[u8], source: serde_json::Error) -> Er
     if source.is_syntax()
         && let Some(offset) = byte_offset(bytes, source.line(), source.column())
     {
+        let (line, column) = (source.line(), source.column());
         // Python's `json.dump` writes these for a float that is not finite; JSON has none.
         let rest = &bytes[offset.saturating_sub(1)..];
         if let Some(word) = ["-Infinity", "Infinity", "NaN"]
@@ -70,26 +71,20 @@ fn json_error(what: &'static str, bytes: &[u8], source: serde_json::Error) -> Er
             return Error::invalid(
                 what,
                 format!(
-                    "{word} at line {} column {} is no JSON number: every number must be finite",
-                    source.line(),
-                    source.column()
+                    "{word} at line {line} column {column} is no JSON number: every number \
+                     must be finite"
                 ),
             );
         }
-    }
-    if source.is_syntax()
-        && let Some(offset) = byte_offset(bytes, source.line(), source.column())
-        && let Some(number) = overflowing_number(bytes, offset)
-    {
-        return Error::invalid(
-            what,
-            format!(
-                "the number {number} at line {} column {} is beyond what a double holds \
-                 (about 1.8e308)",
-                source.line(),
-                source.column()
-            ),
-        );
+        if let Some(number) = overflowing_number(bytes, offset) {
+            return Error::invalid(
+                what,
+                format!(
+                    "the number {number} at line {line} column {column} is beyond what a \
+                     double holds (about 1.8e308)"
+                ),
+            );
+        }
     }
     Error::Json { what, source }
 }
