@@ -116,25 +116,23 @@ pub(crate) fn reading_problem(reading: &Reading, scene: &Scene) -> Option<String
                 ));
             }
         }
-        Reading::Bands { outer, inner } => {
+        Reading::Bands { inner, .. } => {
             if inner.is_some() && scene.sensors == Sensors::Outer {
                 return Some(
                     "has inner band readings but the scene senses outer bands only".to_string(),
                 );
             }
-            let bands = [("outer", Some(outer)), ("inner", inner.as_ref())];
-            for (band, values) in bands {
-                for (side, &e) in ["a", "b"].iter().zip(values.into_iter().flatten()) {
-                    if e < -p.travel() || e > 2.0 * p.travel() {
-                        return Some(format!(
-                            "{band} band extension {} m on side {side} is impossible (travel is 0 to {} m; a frame may hold {} to {} m, each side's free span staying longer than zero)",
-                            nm(e),
-                            nm(p.travel()),
-                            nm(-p.travel()),
-                            nm(2.0 * p.travel())
-                        ));
-                    }
-                }
+            if let Some((band, side, e)) = reading
+                .band_extensions()
+                .find(|&(_, _, e)| e < -p.travel() || e > 2.0 * p.travel())
+            {
+                return Some(format!(
+                    "{band} band extension {} m on side {side} is impossible (travel is 0 to {} m; a frame may hold {} to {} m, each side's free span staying longer than zero)",
+                    nm(e),
+                    nm(p.travel()),
+                    nm(-p.travel()),
+                    nm(2.0 * p.travel())
+                ));
             }
             let spans = reading.sensed(p).spans;
             for (side, s) in ["a", "b"].iter().zip(spans) {

@@ -1486,14 +1486,9 @@ impl OutOfRange {
         if len < p.min_length - RANGE_SLACK || len > p.max_length + RANGE_SLACK {
             self.lengths.push((e, len));
         }
-        if let Reading::Bands { outer, inner } = r {
-            let bands = [("outer", Some(outer)), ("inner", inner.as_ref())];
-            for (band, values) in bands {
-                for (side, &x) in ["a", "b"].into_iter().zip(values.into_iter().flatten()) {
-                    if x < -RANGE_SLACK || x > p.travel() + RANGE_SLACK {
-                        self.bands.push((e, band, side, x));
-                    }
-                }
+        for (band, side, x) in r.band_extensions() {
+            if x < -RANGE_SLACK || x > p.travel() + RANGE_SLACK {
+                self.bands.push((e, band, side, x));
             }
         }
     }

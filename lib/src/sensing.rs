@@ -90,6 +90,26 @@ impl Sensed {
 }
 
 impl Reading {
+    /// Each band extension the reading holds, as `(band, side, metres)`: `("outer", "a", _)`,
+    /// `("outer", "b", _)`, then the inner band's two when it was read; none for a length
+    /// reading. The one walk over a reading's bands that its range checks share.
+    pub fn band_extensions(&self) -> impl Iterator<Item = (&'static str, &'static str, f64)> + '_ {
+        let (outer, inner) = match self {
+            Reading::Bands { outer, inner } => (Some(outer), inner.as_ref()),
+            Reading::Length { .. } => (None, None),
+        };
+        [("outer", outer), ("inner", inner)]
+            .into_iter()
+            .flat_map(|(band, values)| {
+                values.into_iter().flat_map(move |v| {
+                    ["a", "b"]
+                        .into_iter()
+                        .zip(v.iter().copied())
+                        .map(move |(side, x)| (band, side, x))
+                })
+            })
+    }
+
     /// Interprets the reading with the module parameters. A length reading is split evenly
     /// between the two sides.
     pub fn sensed(&self, p: &ModuleParams) -> Sensed {
