@@ -1,0 +1,11 @@
+//! Bytes into `generate obj`'s quad-mesh reader: `checks::quad_obj`.
+#![no_main]
+
+#[path = "../../lib/tests/support/decoders.rs"]
+#[allow(dead_code)]
+mod checks;
+
+use libfuzzer_sys::fuzz_target;
+fuzz_target!(|data: &[u8]| {
+    checks::quad_obj(data);
+});
