@@ -42,6 +42,9 @@ pub struct MeshProblems {
     pub irregular_vertices: Vec<(usize, usize)>,
     /// Vertex pairs `(a, b, distance)` closer than [`COINCIDENT_DISTANCE`], `a < b`, metres.
     pub coincident_vertices: Vec<(usize, usize, f64)>,
+    /// Whether the search stopped listing coincident pairs at
+    /// [`crate::overlap::MAX_CLOSE_PAIRS`] (there may be more).
+    pub coincident_vertices_capped: bool,
     /// The mesh's connected parts, by their first vertex (one for a joined mesh).
     pub parts: Vec<Part>,
     /// Whether the scene has no anchor at all.
@@ -90,7 +93,8 @@ impl MeshProblems {
         if !self.coincident_vertices.is_empty() {
             let n = self.coincident_vertices.len();
             out.push(format!(
-                "{n} vertex {} closer than {} mm without being one vertex ({}): the mesh is not joined there; weld them in the modelling tool",
+                "{}{n} vertex {} closer than {} mm without being one vertex ({}): the mesh is not joined there; weld them in the modelling tool",
+                if self.coincident_vertices_capped { "at least " } else { "" },
                 if n == 1 { "pair is" } else { "pairs are" },
                 COINCIDENT_DISTANCE * 1e3,
                 named(&self.coincident_vertices, |&(a, b, d)| format!(
@@ -174,10 +178,12 @@ pub fn mesh_problems(scene: &Scene) -> MeshProblems {
         .map(|v| (v, t.vertex_edges(v).len()))
         .filter(|&(_, k)| k != 4)
         .collect();
-    let coincident_vertices = crate::overlap::close_pairs(&scene.vertices, COINCIDENT_DISTANCE);
+    let (coincident_vertices, coincident_vertices_capped) =
+        crate::overlap::close_pairs(&scene.vertices, COINCIDENT_DISTANCE);
     MeshProblems {
         irregular_vertices,
         coincident_vertices,
+        coincident_vertices_capped,
         parts: parts(scene),
         no_anchors: scene.anchors.is_empty(),
         self_crossing_faces: (0..t.faces().len())

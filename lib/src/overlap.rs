@@ -32,6 +32,9 @@ pub struct Overlaps {
     /// Vertex pairs `(a, b, distance)` whose centres are closer than two cylinder radii,
     /// metres, `a < b`.
     pub close_vertices: Vec<(usize, usize, f64)>,
+    /// Whether the search stopped listing close pairs at [`MAX_CLOSE_PAIRS`] (there may be
+    /// more, and a closer one).
+    pub close_vertices_capped: bool,
     /// Face corners `(face, vertex, angle)` whose two members make less than
     /// [`MIN_CORNER_ANGLE`], radians.
     pub flat_corners: Vec<(usize, usize, f64)>,
@@ -93,7 +96,8 @@ impl Overlaps {
             .min_by(|x, y| x.2.total_cmp(&y.2))
         {
             out.push(format!(
-                "the form passes through itself: {} vertex pair(s) closer than two cylinder radii (vertices {a} and {b}: {:.1} mm apart); no built mesh can take it (the model has no contact, and the readings do not rule it out)",
+                "the form passes through itself: {}{} vertex pair(s) closer than two cylinder radii (vertices {a} and {b}: {:.1} mm apart); no built mesh can take it (the model has no contact, and the readings do not rule it out)",
+                if self.close_vertices_capped { "at least " } else { "" },
                 self.close_vertices.len(),
                 d * 1e3
             ));
@@ -140,13 +144,20 @@ fn angle(a: V3, b: V3) -> Option<f64> {
     (a.norm() > 0.0 && b.norm() > 0.0).then(|| a.cross(&b).norm().atan2(a.dot(&b)))
 }
 
+/// Most close vertex pairs listed ([`Overlaps::close_vertices`],
+/// [`crate::buildable::MeshProblems::coincident_vertices`]): a form collapsed onto a point has
+/// a pair for every two of its vertices, which the search stops listing here so that it stays
+/// linear in the vertices in time and memory.
+pub const MAX_CLOSE_PAIRS: usize = 10_000;
+
 /// The vertex pairs `(a, b, distance)`, `a < b`, whose positions are closer than `reach`
 /// (none when `reach` is not a positive number), by a uniform grid of cells `reach` wide:
-/// linear in the vertices. Non-finite positions are skipped.
-pub(crate) fn close_pairs(vertices: &[[f64; 3]], reach: f64) -> Vec<(usize, usize, f64)> {
+/// linear in the vertices. Non-finite positions are skipped. The search stops at
+/// [`MAX_CLOSE_PAIRS`] pairs; the flag says whether it did (there may be more).
+pub(crate) fn close_pairs(vertices: &[[f64; 3]], reach: f64) -> (Vec<(usize, usize, f64)>, bool) {
     let mut pairs = Vec::new();
     if !(reach > 0.0 && reach.is_finite()) {
-        return pairs;
+        return (pairs, false);
     }
     // Cells are a filter only (every pair found is measured), so coordinates far beyond
     // any room (or a radius far below any module) may share the saturated end cells.
@@ -172,6 +183,10 @@ pub(crate) fn close_pairs(vertices: &[[f64; 3]], reach: f64) -> Vec<(usize, usiz
                         if u > v {
                             let d = (v3(vertices[u]) - v3(*p)).norm();
                             if d < reach {
+                                if pairs.len() == MAX_CLOSE_PAIRS {
+                                    pairs.sort_by_key(|&(a, b, _)| (a, b));
+                                    return (pairs, true);
+                                }
                                 pairs.push((v, u, d));
                             }
                         }
@@ -181,17 +196,28 @@ pub(crate) fn close_pairs(vertices: &[[f64; 3]], reach: f64) -> Vec<(usize, usiz
         }
     }
     pairs.sort_by_key(|&(a, b, _)| (a, b));
-    pairs
+    (pairs, false)
 }
 
 /// The self-intersections of the form with vertex centres `vertices` over `topology`, for
-/// vertex cylinders of radius `radius` (metres). Non-finite positions are skipped.
+/// vertex cylinders of radius `radius` (metres). Non-finite positions are skipped, and so
+/// are the vertices `vertices` lacks.
 pub fn overlaps(topology: &Topology, vertices: &[[f64; 3]], radius: f64) -> Overlaps {
+    let (close_vertices, close_vertices_capped) = close_pairs(vertices, 2.0 * radius);
     let mut found = Overlaps {
-        close_vertices: close_pairs(vertices, 2.0 * radius),
+        close_vertices,
+        close_vertices_capped,
         ..Overlaps::default()
     };
-    let finite = |q: &[usize]| q.iter().all(|&v| vertices[v].iter().all(|c| c.is_finite()));
+    // A vertex missing from `vertices` (too few positions for the topology) is skipped as a
+    // non-finite one is.
+    let finite = |q: &[usize]| {
+        q.iter().all(|&v| {
+            vertices
+                .get(v)
+                .is_some_and(|p| p.iter().all(|c| c.is_finite()))
+        })
+    };
     let mut normal = vec![None; topology.faces().len()];
     for (f, q) in topology.faces().iter().enumerate() {
         if !finite(q) {

@@ -327,21 +327,34 @@ impl Topology {
 
     /// The four edges of face `f` in loop order, each with whether it runs along the loop;
     /// `None` for a frame side.
+    ///
+    /// # Panics
+    /// When `f` is not a face index (`f >= faces().len()`), as slice indexing does.
     pub fn face_edges(&self, f: usize) -> [Option<(usize, bool)>; 4] {
         self.face_edges[f]
     }
 
     /// The edges incident to vertex `v`.
+    ///
+    /// # Panics
+    /// When `v` is not a vertex index (`v >= vertex_count()`), as slice indexing does.
     pub fn vertex_edges(&self, v: usize) -> &[usize] {
         &self.vertex_edges[v]
     }
 
     /// The faces incident to vertex `v`.
+    ///
+    /// # Panics
+    /// When `v` is not a vertex index (`v >= vertex_count()`), as slice indexing does.
     pub fn vertex_faces(&self, v: usize) -> &[usize] {
         &self.vertex_faces[v]
     }
 
-    /// The vertex at the other end of edge `e` from `v`.
+    /// The vertex at the other end of edge `e` from `v` (`e`'s first vertex when `v` is not
+    /// one of its ends).
+    ///
+    /// # Panics
+    /// When `e` is not an edge index, as slice indexing does.
     pub fn other_vertex(&self, e: usize, v: usize) -> usize {
         let [a, b] = self.edges[e].vertices;
         if a == v { b } else { a }
@@ -349,6 +362,9 @@ impl Topology {
 
     /// Two modules are neighbours (in the paper's sense) when they share a vertex and a face:
     /// these are the wing edges. Returns the distinct wing edges of `e`.
+    ///
+    /// # Panics
+    /// When `e` is not an edge index, as slice indexing does.
     pub fn neighbours(&self, e: usize) -> Vec<usize> {
         let mut out: Vec<usize> = self.edges[e].wings.iter().flatten().copied().collect();
         out.sort_unstable();
@@ -357,11 +373,15 @@ impl Topology {
     }
 
     /// Unit normal at vertex `v` from the incident faces' orientation (the sum of each face's
-    /// diagonal cross product), at the given positions. `None` when the vertex has no face or
-    /// the faces are degenerate.
+    /// diagonal cross product), at the given positions. `None` when the vertex has no face,
+    /// the faces are degenerate, `v` is not a vertex, or `positions` lacks a corner of one of
+    /// its faces.
     pub fn vertex_normal(&self, v: usize, positions: &[[f64; 3]]) -> Option<[f64; 3]> {
         let mut n = [0.0; 3];
-        for &f in &self.vertex_faces[v] {
+        for &f in self.vertex_faces.get(v)? {
+            if self.faces[f].iter().any(|&c| c >= positions.len()) {
+                return None;
+            }
             let fn_ = face_normal_raw(&self.faces[f], positions);
             let len = norm(fn_);
             if len > 0.0 {

@@ -108,7 +108,7 @@ fn export_surface_grid_net_is_one_bspline_equal_to_the_patches() {
             uniform(&mut seed) * grid.width as f64,
             uniform(&mut seed) * grid.height as f64,
         );
-        let (f, a, b) = grid.face_at(u, v);
+        let (f, a, b) = grid.face_at(u, v).expect("a filled grid");
         worst = worst.max(dist(net.eval(u, v), surface.patches[f].eval(a, b)));
     }
     println!(

@@ -161,7 +161,9 @@ fn export_iges_reread_by_opencascade_matches_our_surface() {
     let net_xyz: Vec<[f64; 3]> = net_uv
         .iter()
         .map(|uv| {
-            let (f, u, v) = grid.face_at(uv[0] * grid.width as f64, uv[1] * grid.height as f64);
+            let (f, u, v) = grid
+                .face_at(uv[0] * grid.width as f64, uv[1] * grid.height as f64)
+                .expect("a filled grid");
             surface.patches[f].eval(u, v)
         })
         .collect();

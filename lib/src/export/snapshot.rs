@@ -52,10 +52,22 @@ pub fn validate_snapshot_name(name: &str) -> Result<()> {
 }
 
 impl Snapshot {
-    /// A snapshot of `geometry` named `name`, saved at `saved`.
+    /// A snapshot of `geometry` named `name`, saved at `saved` (from 1970 to the end of
+    /// 9999: what an RFC 3339 time in UTC holds).
     pub fn new(name: &str, saved: SystemTime, geometry: Geometry) -> Result<Self> {
         validate_snapshot_name(name)?;
         geometry.validate()?;
+        // 10000-01-01T00:00:00Z, the first time RFC 3339's four-digit year cannot write.
+        const YEAR_10000: u64 = 253_402_300_800;
+        match saved.duration_since(std::time::UNIX_EPOCH) {
+            Ok(d) if d.as_secs() < YEAR_10000 => {}
+            _ => {
+                return Err(Error::invalid(
+                    format!("snapshot {name:?} saved time"),
+                    format!("{saved:?} is not between 1970 and the end of 9999"),
+                ));
+            }
+        }
         Ok(Snapshot {
             format: SNAPSHOT_FORMAT.to_string(),
             name: name.to_string(),

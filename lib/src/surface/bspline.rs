@@ -81,6 +81,22 @@ fn insert_into(knots: &mut Vec<f64>, control: &mut Vec<[f64; 3]>, p: usize, t: f
 
 /// The knots of `target` missing from `source`, counting multiplicity; an error when `source`
 /// holds a knot that `target` lacks (then `target` is not a refinement).
+/// Refuses knots to insert into a curve of `degree` over `knots` that are not finite or lie
+/// outside its parameter range `[knots[degree], knots[knots.len() - 1 - degree]]` (knot
+/// insertion there would leave a knot vector that is not a curve's), after checking the
+/// curve's own knots for `count` control points.
+fn check_insertions(knots: &[f64], degree: usize, count: usize, insert: &[f64]) -> Result<()> {
+    check_knots(knots, degree, count, "knot insertion: the curve")?;
+    let (lo, hi) = (knots[degree], knots[knots.len() - 1 - degree]);
+    if let Some(t) = insert.iter().find(|t| !(lo..=hi).contains(*t)) {
+        return Err(Error::invalid(
+            "knot insertion",
+            format!("knot {t} is not a number within the curve's parameter range [{lo}, {hi}]"),
+        ));
+    }
+    Ok(())
+}
+
 fn knots_to_insert(source: &[f64], target: &[f64]) -> Result<Vec<f64>> {
     let (mut i, mut j) = (0, 0);
     let mut missing = Vec::new();
@@ -164,23 +180,33 @@ impl BSplineCurve {
         })
     }
 
-    /// Inserts knot `t` once (shape unchanged).
-    pub fn insert_knot(&mut self, t: f64) {
+    /// Inserts knot `t` once (shape unchanged). Refuses, leaving the curve as it was, a curve
+    /// whose knots are not valid for its control points, or a `t` that is not a number within
+    /// its parameter range.
+    pub fn insert_knot(&mut self, t: f64) -> Result<()> {
+        check_insertions(&self.knots, self.degree, self.control.len(), &[t])?;
         insert_into(&mut self.knots, &mut self.control, self.degree, t);
+        Ok(())
     }
 
     /// Inserts knots until the knot vector equals `target` (which must contain every knot
-    /// of this curve's, with at least its multiplicity).
+    /// of this curve's, with at least its multiplicity, and nothing outside its parameter
+    /// range). On an error the curve is left as it was.
     pub fn refine_to(&mut self, target: &[f64]) -> Result<()> {
-        for t in knots_to_insert(&self.knots, target)? {
-            self.insert_knot(t);
+        let missing = knots_to_insert(&self.knots, target)?;
+        check_insertions(&self.knots, self.degree, self.control.len(), &missing)?;
+        for t in missing {
+            insert_into(&mut self.knots, &mut self.control, self.degree, t);
         }
         Ok(())
     }
 
-    /// The same curve run backwards over the mirrored knot vector `a + b - u`.
+    /// The same curve run backwards over the mirrored knot vector `a + b - u` (a curve with
+    /// no knots, which is no curve, is returned as it is).
     pub fn reversed(&self) -> Self {
-        let (a, b) = (self.knots[0], *self.knots.last().expect("knots"));
+        let (Some(&a), Some(&b)) = (self.knots.first(), self.knots.last()) else {
+            return self.clone();
+        };
         BSplineCurve {
             degree: self.degree,
             knots: self.knots.iter().rev().map(|u| a + b - u).collect(),
@@ -320,6 +346,8 @@ impl BSplineSurface {
         if missing.is_empty() {
             return Ok(());
         }
+        self.validate("surface refinement")?;
+        check_insertions(&self.knots_u, self.degree_u, self.count_u, &missing)?;
         let mut rows = Vec::with_capacity(self.count_v);
         for j in 0..self.count_v {
             let mut row = BSplineCurve {
@@ -328,7 +356,7 @@ impl BSplineSurface {
                 control: self.control[j * self.count_u..(j + 1) * self.count_u].to_vec(),
             };
             for &t in &missing {
-                row.insert_knot(t);
+                insert_into(&mut row.knots, &mut row.control, row.degree, t);
             }
             rows.push(row);
         }
@@ -344,6 +372,8 @@ impl BSplineSurface {
         if missing.is_empty() {
             return Ok(());
         }
+        self.validate("surface refinement")?;
+        check_insertions(&self.knots_v, self.degree_v, self.count_v, &missing)?;
         let mut columns = Vec::with_capacity(self.count_u);
         for i in 0..self.count_u {
             let mut col = BSplineCurve {
@@ -354,7 +384,7 @@ impl BSplineSurface {
                     .collect(),
             };
             for &t in &missing {
-                col.insert_knot(t);
+                insert_into(&mut col.knots, &mut col.control, col.degree, t);
             }
             columns.push(col);
         }

@@ -32,10 +32,22 @@ pub struct Grid {
 
 impl Grid {
     /// The face and its own patch parameters `(face, u, v)` at grid parameters `(U, V)` in
-    /// `[0, width] x [0, height]` (clamped).
-    pub fn face_at(&self, big_u: f64, big_v: f64) -> (usize, f64, f64) {
-        let big_u = big_u.clamp(0.0, self.width as f64);
-        let big_v = big_v.clamp(0.0, self.height as f64);
+    /// `[0, width] x [0, height]` (clamped; a parameter that is not a number is taken as 0).
+    /// `None` for a grid whose cells do not fill its `width` x `height` (an empty one).
+    pub fn face_at(&self, big_u: f64, big_v: f64) -> Option<(usize, f64, f64)> {
+        if self.width.checked_mul(self.height) != Some(self.cells.len()) || self.cells.is_empty() {
+            return None;
+        }
+        let big_u = if big_u.is_nan() {
+            0.0
+        } else {
+            big_u.clamp(0.0, self.width as f64)
+        };
+        let big_v = if big_v.is_nan() {
+            0.0
+        } else {
+            big_v.clamp(0.0, self.height as f64)
+        };
         let i = (big_u.floor() as usize).min(self.width - 1);
         let j = (big_v.floor() as usize).min(self.height - 1);
         let (x, y) = (big_u - i as f64, big_v - j as f64);
@@ -46,7 +58,7 @@ impl Grid {
             2 => (1.0 - x, 1.0 - y),
             _ => (1.0 - y, x),
         };
-        (cell.face, u, v)
+        Some((cell.face, u, v))
     }
 }
 
@@ -167,10 +179,27 @@ impl Surface {
     /// points for `m` inner knots per member, quadratic in the number of faces.
     fn grid_layout(&self, grid: &Grid) -> Result<GridLayout> {
         let (w, h) = (grid.width, grid.height);
-        if grid.cells.len() != w * h || w == 0 || h == 0 {
+        if w.checked_mul(h) != Some(grid.cells.len()) || w == 0 || h == 0 {
             return Err(Error::invalid(
                 "grid surface",
                 "grid does not match its size",
+            ));
+        }
+        if let Some((k, c)) = grid
+            .cells
+            .iter()
+            .enumerate()
+            .find(|(_, c)| c.face >= self.patches.len() || c.rotation > 3)
+        {
+            return Err(Error::invalid(
+                format!("grid surface cell {k}"),
+                format!(
+                    "face {} with rotation {}: the surface has {} faces, and a cell turns by 0 \
+                     to 3 quarter turns",
+                    c.face,
+                    c.rotation,
+                    self.patches.len()
+                ),
             ));
         }
         // Merged knots per column (from its horizontal curves) and per row (vertical curves).
@@ -430,7 +459,9 @@ mod tests {
             for c in 0..=n {
                 let big_u = a as f64 / n as f64 * grid.width as f64;
                 let big_v = c as f64 / n as f64 * grid.height as f64;
-                let (f, u, v) = grid.face_at(big_u, big_v);
+                let (f, u, v) = grid
+                    .face_at(big_u, big_v)
+                    .expect("a grid built by the surface");
                 worst = worst.max(dist(b.eval(big_u, big_v), s.patches[f].eval(u, v)));
             }
         }

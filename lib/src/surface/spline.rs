@@ -96,9 +96,10 @@ impl NaturalSpline {
         &self.segments
     }
 
-    /// The span holding `t` and the local parameter in it; `t` is clamped to [0, 1].
+    /// The span holding `t` and the local parameter in it; `t` is clamped to [0, 1] (a `t`
+    /// that is not a number is taken as 0).
     fn locate(&self, t: f64) -> (usize, f64) {
-        let t = t.clamp(0.0, 1.0);
+        let t = if t.is_nan() { 0.0 } else { t.clamp(0.0, 1.0) };
         let n = self.segments.len();
         // Last break <= t, limited to the last span.
         let k = self.breaks[1..n].partition_point(|&b| b <= t);
@@ -106,7 +107,7 @@ impl NaturalSpline {
         (k, (t - a) / (b - a))
     }
 
-    /// The point at parameter `t` (clamped to [0, 1]).
+    /// The point at parameter `t` (clamped to [0, 1]; not a number: 0).
     pub fn eval(&self, t: f64) -> [f64; 3] {
         let (k, s) = self.locate(t);
         let b = &self.segments[k];
@@ -119,7 +120,7 @@ impl NaturalSpline {
         lerp(r[0], r[1], s)
     }
 
-    /// The first derivative with respect to `t` (clamped to [0, 1]).
+    /// The first derivative with respect to `t` (clamped to [0, 1]; not a number: 0).
     pub fn derivative(&self, t: f64) -> [f64; 3] {
         let (k, s) = self.locate(t);
         let b = &self.segments[k];
