@@ -281,7 +281,7 @@ fn main() {
         }
         for (name, frame) in [("exact", &exact), ("oracle", &oracle)] {
             let mut r = Reconstructor::new(recon_scene(&sc.scene));
-            r.warm_start_from(&truth_geom, Variant::Full);
+            r.warm_start_from(&truth_geom, Variant::Full).unwrap();
             let prob = r.refinement_problem(frame, &Options::default()).unwrap();
             let mut line = format!("{name} energy at truth by goal kind:");
             for kind in ["distance", "bend", "turning", "coplanar", "anchor_plane"] {

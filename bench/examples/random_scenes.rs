@@ -298,7 +298,7 @@ fn start_row(
     // distance goals (the length rows), at each answer.
     let energies = |g: &meshtwin::Geometry| -> Option<(f64, f64)> {
         let mut r = Reconstructor::new(sc.scene.clone());
-        r.warm_start_from(g, meshtwin::Variant::Full);
+        r.warm_start_from(g, meshtwin::Variant::Full).ok()?;
         let q = r.refinement_problem(&gt.state.quantised, options).ok()?;
         let total = q.energy_at(&q.particles)?;
         let mut d = q.clone();
@@ -318,7 +318,9 @@ fn start_row(
         return format!("| {seed} | no polylines in the cached truth | - | - |");
     };
     let mut r = Reconstructor::new(sc.scene.clone());
-    r.warm_start_from(&start, meshtwin::Variant::Full);
+    if let Err(e) = r.warm_start_from(&start, meshtwin::Variant::Full) {
+        return format!("| {seed} | the truth's shape is no start: {e} | - | - |");
+    }
     match (r.solve(&gt.state.quantised, options), cold) {
         (Ok(t), Some(c)) => {
             let (apart, _) = vertex_error(sc, &t.vertices, &c.vertices);

@@ -94,7 +94,8 @@ pub fn run(
             let before = r
                 .solve(&truth.before.quantised, &Options::default())
                 .map_err(|e| BenchError::reconstruct(&scenario.name, e))?;
-            r.warm_start_from(&before, Variant::Full);
+            r.warm_start_from(&before, Variant::Full)
+                .map_err(|e| BenchError::reconstruct(&scenario.name, e))?;
         } else {
             // The coarse pass the peer starts from, timed like the pipeline's own.
             let t = Instant::now();

@@ -173,7 +173,8 @@ pub fn baselines(scenario: &Scenario, truth: &GroundTruth) -> Result<Baselines> 
     let solve = |frame: &Frame, start: Option<&Geometry>| {
         let mut r = Reconstructor::new(scenario.scene.clone());
         if let Some(g) = start {
-            r.warm_start_from(g, Variant::Full);
+            r.warm_start_from(g, Variant::Full)
+                .map_err(|e| BenchError::reconstruct(&scenario.name, e))?;
         }
         r.solve(frame, &Options::default())
             .map_err(|e| BenchError::reconstruct(&scenario.name, e))

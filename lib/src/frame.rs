@@ -48,8 +48,27 @@ impl Frame {
         Ok(frame)
     }
 
-    /// Writes the frame document.
+    /// Writes the frame document. Refuses a frame [`Frame::read`] would refuse: another
+    /// format tag, or a time or reading that is not finite (JSON has no such numbers; they
+    /// would be written as `null`).
     pub fn write(&self, writer: impl Write) -> Result<()> {
+        if self.format != FRAME_FORMAT {
+            return Err(Error::invalid(
+                "frame",
+                format!("format tag {:?} is not {FRAME_FORMAT:?}", self.format),
+            ));
+        }
+        if !self.t.is_finite() {
+            return Err(Error::invalid("frame", "t is not finite"));
+        }
+        for (e, r) in self.edges.iter().enumerate() {
+            if let Some(v) = r.iter().flat_map(Reading::values).find(|v| !v.is_finite()) {
+                return Err(Error::invalid(
+                    format!("frame edge {e}"),
+                    format!("value {v} is not finite"),
+                ));
+            }
+        }
         serde_json::to_writer(writer, self).map_err(|source| Error::Json {
             what: "frame",
             source,
@@ -62,6 +81,7 @@ impl Frame {
     /// length over `max_length` plus twice the travel, the longest those extensions allow).
     /// Readings merely outside the module range pass here and are flagged by the solve.
     pub fn check(&self, scene: &Scene) -> Result<()> {
+        scene.validate()?;
         if !self.t.is_finite() {
             return Err(Error::invalid(
                 "frame",

@@ -185,8 +185,15 @@ impl Geometry {
         Ok(geometry)
     }
 
-    /// Writes the document as JSON. Refuses to write a non-finite number.
+    /// Writes the document as JSON. Refuses to write a non-finite number or another format
+    /// tag than [`GEOMETRY_FORMAT`] ([`Geometry::read`] would refuse either).
     pub fn write(&self, writer: impl Write) -> Result<()> {
+        if self.format != GEOMETRY_FORMAT {
+            return Err(Error::invalid(
+                "geometry",
+                format!("format tag {:?} is not {GEOMETRY_FORMAT:?}", self.format),
+            ));
+        }
         self.validate()?;
         serde_json::to_writer(writer, self).map_err(|source| Error::Json {
             what: "geometry",
@@ -204,16 +211,7 @@ impl Geometry {
     /// ([`crate::measure::measure`] does).
     pub fn check(&self, scene: &crate::Scene) -> Result<()> {
         self.check_layout(scene)?;
-        let max = crate::scene::MAX_COORDINATE;
-        let far = |p: &[f64; 3]| p.iter().copied().find(|c| !c.is_finite() || c.abs() > max);
-        for (i, v) in self.vertices.iter().enumerate() {
-            if let Some(c) = far(v) {
-                return Err(Error::invalid(
-                    format!("geometry vertex {i}"),
-                    format!("coordinate {c:?} is not a finite number within {max} m"),
-                ));
-            }
-        }
+        self.check_coordinates()?;
         let distance = |a: [f64; 3], b: [f64; 3]| {
             ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
         };
@@ -224,16 +222,6 @@ impl Geometry {
             .enumerate()
         {
             let what = || format!("geometry member {e}");
-            if let Some((k, c)) = m
-                .iter()
-                .enumerate()
-                .find_map(|(k, q)| far(q).map(|c| (k, c)))
-            {
-                return Err(Error::invalid(
-                    format!("geometry member {e} point {k}"),
-                    format!("coordinate {c:?} is not a finite number within {max} m"),
-                ));
-            }
             let [a, b] = edge.vertices;
             let ends = [
                 ("first", m[0], a, "first"),
@@ -255,11 +243,43 @@ impl Geometry {
         Ok(())
     }
 
+    /// Checks that every coordinate (vertices and member points) is finite and within
+    /// [`crate::scene::MAX_COORDINATE`] of the origin, as a scene's are.
+    pub fn check_coordinates(&self) -> Result<()> {
+        let max = crate::scene::MAX_COORDINATE;
+        let far = |p: &[f64; 3]| p.iter().copied().find(|c| !c.is_finite() || c.abs() > max);
+        let refuse = |what: String, c: f64| {
+            Err(Error::invalid(
+                what,
+                format!(
+                    "coordinate {} is not a finite number within {max} m",
+                    crate::module::num(c)
+                ),
+            ))
+        };
+        for (i, v) in self.vertices.iter().enumerate() {
+            if let Some(c) = far(v) {
+                return refuse(format!("geometry vertex {i}"), c);
+            }
+        }
+        for (e, m) in self.members.iter().enumerate() {
+            if let Some((k, c)) = m
+                .iter()
+                .enumerate()
+                .find_map(|(k, q)| far(q).map(|c| (k, c)))
+            {
+                return refuse(format!("geometry member {e} point {k}"), c);
+            }
+        }
+        Ok(())
+    }
+
     /// The part of [`Geometry::check`] every reading of a geometry needs: as many vertices and
     /// members as the scene has vertices and edges, and every member with the point count of
     /// the scene's T-Module layout. (A geometry from a network peer is checked with this:
     /// its coordinates are already finite from [`Geometry::read`].)
     pub fn check_layout(&self, scene: &crate::Scene) -> Result<()> {
+        scene.validate()?;
         if self.vertices.len() != scene.vertices.len() || self.members.len() != scene.edge_count() {
             return Err(Error::invalid(
                 "geometry",
@@ -291,7 +311,8 @@ impl Geometry {
         Ok(())
     }
 
-    /// Checks that every coordinate is finite and every member has at least two points.
+    /// Checks that every coordinate is finite and every member has at least two points, and
+    /// that the timing and residuals (the softest mode's too) are finite.
     pub fn validate(&self) -> Result<()> {
         for (i, v) in self.vertices.iter().enumerate() {
             if !v.iter().all(|c| c.is_finite()) {
@@ -325,6 +346,19 @@ impl Geometry {
             if !(t.rms.is_finite() && t.max.is_finite() && t.energy.is_finite()) {
                 return Err(Error::invalid(
                     format!("geometry residual {name:?}"),
+                    "value is not finite",
+                ));
+            }
+        }
+        if let Some(m) = &self.residuals.softest_mode {
+            let numbers = [m.stiffness, m.energy_at_10mm, m.reading_change_ratio]
+                .into_iter()
+                .chain(m.undetermined_mm)
+                .chain(m.quantisation_mm)
+                .chain(m.vertex_motion.iter().flatten().copied());
+            if numbers.into_iter().any(|x| !x.is_finite()) {
+                return Err(Error::invalid(
+                    "geometry softest mode",
                     "value is not finite",
                 ));
             }

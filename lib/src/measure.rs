@@ -177,7 +177,9 @@ fn measure_spans(scene: &Scene, geometry: &Geometry) -> Result<(Frame, Vec<[f64;
 /// along each straight start chord as the T-Module lays them out) along the normal
 /// interpolated between the two ends. With [`measure`], it turns a designed surface into the
 /// readings a mesh lying on it would give (not an equilibrium of the reconstruction model).
+/// Refuses a point whose coordinate is not finite or beyond [`crate::scene::MAX_COORDINATE`].
 pub fn displaced(scene: &Scene, offset: impl Fn([f64; 3]) -> f64) -> Result<Geometry> {
+    scene.validate()?;
     let topo = scene.topology();
     let p = &scene.module;
     let normals: Vec<V3> = (0..scene.vertices.len())
@@ -216,7 +218,11 @@ pub fn displaced(scene: &Scene, offset: impl Fn([f64; 3]) -> f64) -> Result<Geom
         }
         members.push(pts);
     }
-    Ok(Geometry::of_shape(vertices, members))
+    let shape = Geometry::of_shape(vertices, members);
+    // An offset that is not finite, or that throws a point beyond the scenes' bound, names
+    // the point rather than returning it.
+    shape.check_coordinates()?;
+    Ok(shape)
 }
 
 #[cfg(test)]

@@ -76,7 +76,7 @@ pub const MIN_TURNING_TRANSITION: f64 = 1e-3;
 
 /// `v` as a message shows it: plainly where that is short, in scientific notation where the
 /// plain form would run to hundreds of digits (1e-300, 1e300).
-fn num(v: f64) -> String {
+pub(crate) fn num(v: f64) -> String {
     if v == 0.0 || !v.is_finite() || (1e-4..1e7).contains(&v.abs()) {
         format!("{v}")
     } else {
@@ -148,12 +148,24 @@ impl ModuleParams {
                 format!("segments = {} must be 1 to {MAX_SEGMENTS}", self.segments),
             ));
         }
-        if self.min_length > self.max_length {
+        if self.min_length >= self.max_length {
             return Err(Error::invalid(
                 what,
                 format!(
-                    "min_length {} exceeds max_length {}",
-                    self.min_length, self.max_length
+                    "min_length {} is not below max_length {}: the bands would have no travel, \
+                     and no reading could be held",
+                    num(self.min_length),
+                    num(self.max_length)
+                ),
+            ));
+        }
+        if self.max_length > crate::scene::MAX_COORDINATE {
+            return Err(Error::invalid(
+                what,
+                format!(
+                    "max_length {} m is beyond {} m, the farthest a scene's coordinates reach",
+                    num(self.max_length),
+                    crate::scene::MAX_COORDINATE
                 ),
             ));
         }
@@ -162,8 +174,8 @@ impl ModuleParams {
                 what,
                 format!(
                     "min_length {} is shorter than the rigid parts (2 vertex_radius + guide_length = {})",
-                    self.min_length,
-                    self.fixed_length()
+                    num(self.min_length),
+                    num(self.fixed_length())
                 ),
             ));
         }

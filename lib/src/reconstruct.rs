@@ -86,6 +86,15 @@ pub enum Frames {
     Frozen,
 }
 
+/// Smallest [`Options::tolerance`] accepted, metres: a picometre. A step of a mesh metres
+/// across cannot be resolved much below it in double precision (1e-16 of its size), so a
+/// smaller tolerance is never met and a solve would run its whole budget.
+pub const MIN_TOLERANCE: f64 = 1e-12;
+
+/// Largest [`Options::tolerance`] accepted, metres: a tolerance beyond a metre (twice the
+/// longest module) takes any step as converged.
+pub const MAX_TOLERANCE: f64 = 1.0;
+
 /// Options of a reconstruction.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Options {
@@ -193,16 +202,18 @@ impl Options {
         }
     }
 
-    /// Refuses options no solve can run with: a tolerance that is not a positive finite
-    /// number, a budget of no iterations, a gravity that is not finite or has a negative mass.
+    /// Refuses options no solve can run with: a tolerance outside [`MIN_TOLERANCE`] to
+    /// [`MAX_TOLERANCE`] (or not a number), a budget of no iterations, a gravity that is not finite or has a negative mass.
     /// [`Reconstructor::solve`] checks its options with it before anything else.
     pub fn check(&self) -> Result<()> {
-        if !(self.tolerance.is_finite() && self.tolerance > 0.0) {
+        if !(MIN_TOLERANCE..=MAX_TOLERANCE).contains(&self.tolerance) {
             return Err(crate::Error::invalid(
                 "options",
                 format!(
-                    "the tolerance must be a positive number of metres, not {}",
-                    self.tolerance
+                    "the tolerance must be {MIN_TOLERANCE} to {MAX_TOLERANCE} m, not {}: below, \
+                     no step of a room-sized mesh in double precision is that small; above, \
+                     any step passes",
+                    crate::module::num(self.tolerance)
                 ),
             ));
         }
@@ -329,21 +340,24 @@ impl Reconstructor {
 
     /// Puts back a state taken by [`Reconstructor::checkpoint`]: the next frame starts as it
     /// would have after the solve the checkpoint was taken after. Refused, and nothing
-    /// changed, when the checkpoint belongs to a scene with other vertex or module counts. A
+    /// changed, when the checkpoint belongs to a scene with other vertex, module or member
+    /// point counts. A
     /// checkpoint taken by another reconstructor is a warm start only: its last answer is not
     /// returned for a repeated frame here.
     pub fn restore(&mut self, checkpoint: &Checkpoint) -> Result<()> {
         let (nv, ne) = (self.scene.vertices.len(), self.scene.edge_count());
+        let p = &self.scene.module;
+        let points = p.layout(p.span_min(), p.span_min()).point_count();
         let fits = checkpoint.last_sensed.len() == ne
-            && checkpoint
-                .previous
-                .as_ref()
-                .is_none_or(|(_, v, m)| v.len() == nv && m.len() == ne);
+            && checkpoint.previous.as_ref().is_none_or(|(_, v, m)| {
+                v.len() == nv && m.len() == ne && m.iter().all(|pts| pts.len() == points)
+            });
         if !fits {
             return Err(crate::Error::invalid(
                 "checkpoint",
                 format!(
-                    "it belongs to another scene (this one has {nv} vertices and {ne} modules)"
+                    "it belongs to another scene (this one has {nv} vertices and {ne} modules \
+                     of {points} points)"
                 ),
             ));
         }
@@ -359,12 +373,19 @@ impl Reconstructor {
     }
 
     /// Starts the next frame from a given geometry (e.g. one received from elsewhere) instead
-    /// of the previous result. Its member polylines must have this scene's point counts.
-    pub fn warm_start_from(&mut self, geometry: &Geometry, variant: Variant) {
+    /// of the previous result. Refuses, leaving the reconstructor as it was, a geometry
+    /// without this scene's layout (one vertex a scene vertex, one member an edge, each with
+    /// the T-Module's point count: [`Geometry::check_layout`]) or with a coordinate that is
+    /// not finite or beyond [`crate::scene::MAX_COORDINATE`]. Its anchors need not be at the
+    /// scene's: a solve holds them there whatever it starts from.
+    pub fn warm_start_from(&mut self, geometry: &Geometry, variant: Variant) -> Result<()> {
+        geometry.check_layout(&self.scene)?;
+        geometry.check_coordinates()?;
         self.previous = Some((variant, geometry.vertices.clone(), geometry.members.clone()));
         // The multipliers belong to this reconstructor's own last result, not to this one.
         self.refine_shift = None;
         self.last = None;
+        Ok(())
     }
 
     /// The refinement problem that [`Reconstructor::solve`] with the full variant would solve
@@ -1419,6 +1440,7 @@ fn split(
 
 /// Reconstructs one frame cold: a convenience over [`Reconstructor`].
 pub fn reconstruct(scene: &Scene, frame: &Frame, options: &Options) -> Result<Geometry> {
+    scene.validate()?;
     Reconstructor::new(scene.clone()).solve(frame, options)
 }
 

@@ -104,7 +104,10 @@ impl Scene {
             {
                 return Err(Error::invalid(
                     format!("scene vertex {i}"),
-                    format!("coordinate {c} is not a finite number within {MAX_COORDINATE} m"),
+                    format!(
+                        "coordinate {} is not a finite number within {MAX_COORDINATE} m",
+                        crate::module::num(*c)
+                    ),
                 ));
             }
         }
@@ -142,6 +145,80 @@ impl Scene {
             module,
             topology,
         })
+    }
+
+    /// Checks that what [`Scene::new`] checked still holds after the public fields were
+    /// changed: one vertex per vertex of the topology, coordinates finite and within
+    /// [`MAX_COORDINATE`], anchors sorted, each listed once and in range, every frame side
+    /// (fixed when the scene was built) still between two anchors, and valid module
+    /// parameters. Every computation on a scene passes through it ([`crate::Frame::check`],
+    /// [`crate::Geometry::check`], [`crate::Geometry::check_layout`], [`Scene::write`]): a
+    /// scene changed into one `Scene::new` refuses is an error there, never a panic or an
+    /// answer for another scene.
+    pub fn validate(&self) -> Result<()> {
+        let n = self.topology.vertex_count();
+        if self.vertices.len() != n {
+            return Err(Error::invalid(
+                "scene vertices",
+                format!(
+                    "{} vertices, but the scene was built with {n}: a scene's vertices may \
+                     move, not be added or removed",
+                    self.vertices.len()
+                ),
+            ));
+        }
+        for (i, v) in self.vertices.iter().enumerate() {
+            if let Some(c) = v
+                .iter()
+                .find(|c| !c.is_finite() || c.abs() > MAX_COORDINATE)
+            {
+                return Err(Error::invalid(
+                    format!("scene vertex {i}"),
+                    format!(
+                        "coordinate {} is not a finite number within {MAX_COORDINATE} m",
+                        crate::module::num(*c)
+                    ),
+                ));
+            }
+        }
+        if let Some(k) = self.anchors.iter().position(|&a| a >= n) {
+            return Err(Error::invalid(
+                format!("scene anchor {k}"),
+                format!(
+                    "vertex index {} is out of range (the scene has {n} vertices)",
+                    self.anchors[k]
+                ),
+            ));
+        }
+        if let Some(w) = self.anchors.windows(2).find(|w| w[0] >= w[1]) {
+            return Err(Error::invalid(
+                "scene anchors",
+                if w[0] == w[1] {
+                    format!("vertex {} is listed twice", w[0])
+                } else {
+                    format!(
+                        "not sorted ({} before {}): keep them in increasing order",
+                        w[0], w[1]
+                    )
+                },
+            ));
+        }
+        for (f, face) in self.topology.faces().iter().enumerate() {
+            for (k, side) in self.topology.face_edges(f).iter().enumerate() {
+                let (a, b) = (face[k], face[(k + 1) % 4]);
+                if side.is_none() && !(self.is_anchor(a) && self.is_anchor(b)) {
+                    return Err(Error::invalid(
+                        "scene anchors",
+                        format!(
+                            "face {f}'s side {a}-{b} is the rigid frame, but vertex {} is no \
+                             longer an anchor",
+                            if self.is_anchor(a) { b } else { a }
+                        ),
+                    ));
+                }
+            }
+        }
+        self.module.validate()
     }
 
     /// The scene's topology.
@@ -202,8 +279,10 @@ impl Scene {
         Ok(scene)
     }
 
-    /// Writes the scene document, with its edges listed explicitly.
+    /// Writes the scene document, with its edges listed explicitly, after
+    /// [`Scene::validate`].
     pub fn write(&self, writer: impl Write) -> Result<()> {
+        self.validate()?;
         let doc = SceneDoc {
             format: SCENE_FORMAT.to_string(),
             name: self.name.clone(),

@@ -118,7 +118,7 @@ fn assert_round_trip(scene: &Scene, inv: &Inverse) {
     let d = rms_between(&cold, &inv.geometry);
     assert!(d < 2e-3, "cold round trip {d} m RMS");
     let mut rec = Reconstructor::new(scene.clone());
-    rec.warm_start_from(&inv.geometry, Variant::Full);
+    rec.warm_start_from(&inv.geometry, Variant::Full).unwrap();
     let warm = rec.solve(&inv.frame, &patient).unwrap();
     let d = rms_between(&warm, &inv.geometry);
     assert!(d < 2e-3, "warm round trip {d} m RMS");

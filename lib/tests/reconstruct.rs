@@ -205,7 +205,7 @@ fn both_solvers_reach_the_same_equilibrium() {
     .unwrap();
     let refine = |solver: Solver| {
         let mut r = Reconstructor::new(scene.clone());
-        r.warm_start_from(&start, Variant::Full);
+        r.warm_start_from(&start, Variant::Full).unwrap();
         r.solve(
             &frame,
             &Options {
@@ -417,7 +417,7 @@ fn a_repeated_frame_returns_the_last_converged_answer_and_a_changed_one_is_solve
     assert!(moved.converged && moved.iterations > 0);
     assert!(max_distance(&moved, &first) > 1e-3);
     // A warm start from a geometry given from outside, or a reset, forgets the last answer.
-    r.warm_start_from(&moved, Variant::Full);
+    r.warm_start_from(&moved, Variant::Full).unwrap();
     assert!(r.solve(&after, &tight()).unwrap().iterations > 0);
     r.reset();
     assert!(r.solve(&after, &tight()).unwrap().iterations > 0);

@@ -199,7 +199,7 @@ fn the_quantisation_estimate_bounds_perturbed_solves() {
             }
         }
         let mut rec = Reconstructor::new(scene.clone());
-        rec.warm_start_from(&g, Variant::Full);
+        rec.warm_start_from(&g, Variant::Full).unwrap();
         let h = rec.solve(&noisy, &Options::default()).unwrap();
         assert!(h.converged, "{:?}", h.warnings);
         // Amplitude along the motion, in the motion's scale (1 at its largest vertex).

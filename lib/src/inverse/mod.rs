@@ -218,7 +218,7 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
                 fit_closest.clone(),
                 options,
             ));
-            fitter.warm_start_from(&fit, Variant::Full);
+            fitter.warm_start_from(&fit, Variant::Full)?;
             fit = timed(&mut timing.fit, || fitter.solve(&frame, &options.fit))?;
             timing.fit.iterations += fit.iterations;
             tracing::debug!(
@@ -237,7 +237,7 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
         // The clamped readings of the fit are the aim; the prediction relaxes away from the
         // fit, so the readings are corrected by what the prediction reads against the aim.
         let aim = frame.clone();
-        predictor.warm_start_from(&fit, Variant::Full);
+        predictor.warm_start_from(&fit, Variant::Full)?;
         let (mut predicted, mut dev) = predict(
             &mut predictor,
             &frame,

@@ -117,7 +117,8 @@ impl TargetMesh {
                 return Err(Error::invalid(
                     format!("target vertex {i}"),
                     format!(
-                        "coordinate {c} is beyond {} m (check the units)",
+                        "coordinate {} is beyond {} m (check the units)",
+                        crate::module::num(*c),
                         crate::scene::MAX_COORDINATE
                     ),
                 ));

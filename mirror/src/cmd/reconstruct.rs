@@ -83,9 +83,13 @@ impl From<FramesArg> for Frames {
 
 /// Runs the subcommand: prints a one-line summary to stderr, writes the geometry.
 pub fn run(args: &ReconstructArgs) -> Result<()> {
-    if !(args.tolerance.is_finite() && args.tolerance > 0.0) {
+    let (lo, hi) = (
+        meshtwin::reconstruct::MIN_TOLERANCE,
+        meshtwin::reconstruct::MAX_TOLERANCE,
+    );
+    if !(lo..=hi).contains(&args.tolerance) {
         anyhow::bail!(
-            "--tolerance must be a positive number, got {}",
+            "--tolerance must be {lo} to {hi} metres, got {}",
             args.tolerance
         );
     }
