@@ -53,7 +53,7 @@ use crate::reconstruct::{Options, Reconstructor, Variant};
 use crate::scene::Scene;
 use crate::sensing::Reading;
 use crate::solve::{Goal, Problem};
-use crate::surface::{Net, Surface};
+use crate::surface::{SceneNet, Surface};
 use target::{cross, norm, sub};
 
 /// The guide's smallest bend radius of a band, metres: a span turning faster than
@@ -421,48 +421,8 @@ pub fn target_from_geometry(
             "has no faces: there is no surface to retarget from",
         ));
     }
-    if geometry.members.len() != scene.edge_count() {
-        return Err(Error::invalid(
-            "source geometry",
-            format!(
-                "has {} members; the source scene has {} edges",
-                geometry.members.len(),
-                scene.edge_count()
-            ),
-        ));
-    }
-    if geometry.vertices.len() != scene.vertices.len() {
-        return Err(Error::invalid(
-            "source geometry",
-            format!(
-                "has {} vertices; the source scene has {}",
-                geometry.vertices.len(),
-                scene.vertices.len()
-            ),
-        ));
-    }
-    // Frame sides (anchors joined by the rigid frame, not modules) are straight between
-    // their anchors.
-    let topo = scene.topology();
-    let mut edges = topo.edge_vertices();
-    let mut members = geometry.members.clone();
-    let mut framed = std::collections::HashSet::new();
-    for (f, face) in topo.faces().iter().enumerate() {
-        for (s, side) in topo.face_edges(f).iter().enumerate() {
-            let (a, b) = (face[s], face[(s + 1) % 4]);
-            if side.is_none() && framed.insert((a.min(b), a.max(b))) {
-                let (p, q) = (geometry.vertices[a], geometry.vertices[b]);
-                let mid = [0, 1, 2].map(|c| 0.5 * (p[c] + q[c]));
-                edges.push([a, b]);
-                members.push(vec![p, mid, q]);
-            }
-        }
-    }
-    let surface = Surface::build(&Net {
-        edges: &edges,
-        faces: topo.faces(),
-        members: &members,
-    })?;
+    let net = SceneNet::new(scene, geometry)?;
+    let surface = Surface::build(&net.net())?;
     let mesh = surface.tessellate(density)?;
     TargetMesh::new(
         mesh.positions,

@@ -3,11 +3,12 @@
 //! into one surface, its tessellation, and the exact B-spline forms for CAD.
 //!
 //! Everything here takes plain data ([`Net`]) so that it does not depend on how a scene is
-//! stored.
+//! stored; [`SceneNet`] makes that data from a scene and a geometry, frame sides included.
 
 mod bspline;
 mod coons;
 mod grid;
+mod scene_net;
 mod spline;
 mod tessellate;
 pub(crate) mod vec3;
@@ -17,6 +18,7 @@ use std::collections::HashMap;
 pub use bspline::{BSplineCurve, BSplineSurface, merge_knots};
 pub use coons::CoonsPatch;
 pub use grid::{Grid, GridCell, NET_BUDGET, NetSize, NetSurface};
+pub use scene_net::SceneNet;
 pub use spline::{DUPLICATE_POINT_TOLERANCE, NaturalSpline};
 pub use tessellate::TriMesh;
 

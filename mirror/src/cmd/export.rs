@@ -8,13 +8,14 @@ use std::time::SystemTime;
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
-use meshtwin::Geometry;
 use meshtwin::export::{IgesOptions, write_glb, write_iges, write_obj, write_stl};
 use meshtwin::surface::{
-    BSplineCurve, NET_BUDGET, NaturalSpline, Net, NetSurface, Surface, TriMesh,
+    BSplineCurve, NET_BUDGET, NaturalSpline, NetSurface, SceneNet, Surface, TriMesh,
 };
+use meshtwin::{Geometry, Scene};
 
 use crate::cmd::atomic::{check_not_inputs, write_atomic};
+use crate::cmd::io::read_scene;
 
 /// The export formats.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -64,41 +65,6 @@ pub struct ExportArgs {
     pub density: usize,
 }
 
-/// The scene's topology as far as export needs it.
-#[derive(Debug, Default, PartialEq)]
-struct Topology {
-    /// Number of scene vertices.
-    vertices: usize,
-    /// The scene's edges, then its frame sides (face sides joining two anchors that are not
-    /// modules).
-    edges: Vec<[usize; 2]>,
-    /// How many of `edges` are modules (the rest are frame sides).
-    modules: usize,
-    faces: Vec<[usize; 4]>,
-}
-
-/// Reads a scene with the library's reader and lists its frame sides after its edges, so
-/// every face side has a curve: the rigid frame is straight between its anchors.
-fn read_topology(path: &Path) -> Result<Topology> {
-    let scene = crate::cmd::io::read_scene(path)?;
-    let topo = scene.topology();
-    let mut edges = topo.edge_vertices();
-    let modules = edges.len();
-    for (f, face) in topo.faces().iter().enumerate() {
-        for (k, side) in topo.face_edges(f).iter().enumerate() {
-            if side.is_none() {
-                edges.push([face[k], face[(k + 1) % 4]]);
-            }
-        }
-    }
-    Ok(Topology {
-        vertices: scene.vertices.len(),
-        edges,
-        modules,
-        faces: topo.faces().to_vec(),
-    })
-}
-
 /// What an export holds: the member curves and, with faces, the joined surface.
 struct Model {
     members: Vec<Vec<[f64; 3]>>,
@@ -106,47 +72,15 @@ struct Model {
 }
 
 impl Model {
-    fn build(geometry: Geometry, topology: Option<&Topology>) -> Result<Model> {
-        let surface = match topology {
-            Some(t) => {
-                if t.modules != geometry.members.len() {
-                    bail!(
-                        "the scene has {} edges but the geometry {} members: they must be \
-                         one member per edge",
-                        t.modules,
-                        geometry.members.len()
-                    );
-                }
-                if t.vertices != geometry.vertices.len() {
-                    bail!(
-                        "the scene has {} vertices but the geometry {}",
-                        t.vertices,
-                        geometry.vertices.len()
-                    );
-                }
-                if t.faces.is_empty() {
-                    None
-                } else {
-                    // Frame sides are straight between their anchors.
-                    let mut members = geometry.members.clone();
-                    for &[a, b] in &t.edges[t.modules..] {
-                        let (p, q) = (geometry.vertices[a], geometry.vertices[b]);
-                        let mid = [
-                            0.5 * (p[0] + q[0]),
-                            0.5 * (p[1] + q[1]),
-                            0.5 * (p[2] + q[2]),
-                        ];
-                        members.push(vec![p, mid, q]);
-                    }
-                    let net = Net {
-                        edges: &t.edges,
-                        faces: &t.faces,
-                        members: &members,
-                    };
-                    Some(Surface::build(&net).context("cannot build the surface")?)
-                }
+    fn build(geometry: Geometry, scene: Option<&Scene>) -> Result<Model> {
+        // A scene is checked against the geometry even without faces; its frame sides are
+        // straight between their anchors.
+        let net = scene.map(|s| SceneNet::new(s, &geometry)).transpose()?;
+        let surface = match net {
+            Some(net) if !net.faces.is_empty() => {
+                Some(Surface::build(&net.net()).context("cannot build the surface")?)
             }
-            None => None,
+            _ => None,
         };
         Ok(Model {
             members: geometry.members,
@@ -193,8 +127,8 @@ pub fn run(args: &ExportArgs) -> Result<()> {
         .with_context(|| format!("cannot open geometry {}", args.geometry.display()))?;
     let geometry = Geometry::read(BufReader::new(file))
         .with_context(|| format!("cannot read geometry {}", args.geometry.display()))?;
-    let topology = args.scene.as_deref().map(read_topology).transpose()?;
-    let model = Model::build(geometry, topology.as_ref())?;
+    let scene = args.scene.as_deref().map(read_scene).transpose()?;
+    let model = Model::build(geometry, scene.as_ref())?;
     let file_name = args
         .out
         .file_name()
@@ -416,7 +350,7 @@ mod tests {
             (
                 json!({"format": "meshtwin/scene@1", "vertices": v6,
                        "edges": [[0, 1], [1, 2], [2, 5], [5, 4], [4, 3]]}),
-                "5 edges but the geometry 7 members",
+                "has 6 vertices and 7 members; the scene has 6 vertices and 5 edges",
             ),
         ];
         for (doc, expected) in cases {
