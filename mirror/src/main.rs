@@ -56,6 +56,7 @@ enum Command {
 fn main() -> std::process::ExitCode {
     match run() {
         Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) if cmd::is_broken_pipe(&e) => std::process::ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("Error: {}", cmd::causes(&e).join("\n  because: "));
             std::process::ExitCode::FAILURE

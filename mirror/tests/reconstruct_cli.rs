@@ -314,3 +314,33 @@ fn an_output_that_names_an_input_is_refused_and_the_input_kept() {
     assert_eq!(std::fs::read(&scene).unwrap(), before);
     assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1);
 }
+
+#[test]
+fn a_reader_that_closes_the_pipe_ends_the_command_quietly() {
+    use std::process::Stdio;
+    // `generate` writes a scene of some 100 kB to standard output; the reader closes its end
+    // before reading anything, as `| head -c 0` would.
+    let mut child = meshtwin()
+        .args(["generate", "grid", "--rows", "40", "--cols", "40"])
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{:?}: {stderr}", out.status);
+    assert!(!stderr.contains("Error"), "{stderr}");
+    // A full disk is still an error, named.
+    let full = meshtwin()
+        .args(["generate", "grid", "--rows", "40", "--cols", "40"])
+        .stdout(std::fs::File::create("/dev/full").unwrap())
+        .output()
+        .unwrap();
+    assert!(!full.status.success());
+    assert!(
+        String::from_utf8_lossy(&full.stderr).contains("No space left"),
+        "{}",
+        String::from_utf8_lossy(&full.stderr)
+    );
+}

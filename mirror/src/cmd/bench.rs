@@ -8,6 +8,7 @@ use clap::Args;
 use meshtwin_bench::{BenchOptions, PeerSetup, Scenario, bench, peer, plot};
 
 use super::atomic::write_atomic;
+use crate::cmd::out;
 
 /// Arguments of `meshtwin bench`.
 #[derive(Args, Debug)]
@@ -91,7 +92,7 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         });
     }
     let report = bench(&scenarios, &opts, |line| eprintln!("{line}"))?;
-    print!("{}", report.table());
+    out!("{}", report.table().trim_end_matches('\n'))?;
     if let Some(path) = &args.json {
         write_atomic(path, |w| {
             serde_json::to_writer_pretty(&mut *w, &report)?;

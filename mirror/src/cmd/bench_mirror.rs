@@ -13,6 +13,7 @@ use meshtwin_mirror::studio::{FrameSource, Sculptor};
 use serde::Serialize;
 
 use super::atomic::write_atomic;
+use crate::cmd::out;
 
 /// Arguments of `meshtwin bench-mirror`.
 #[derive(Args, Debug)]
@@ -247,7 +248,7 @@ pub fn run(args: &BenchMirrorArgs) -> Result<()> {
         large,
     };
     let json = serde_json::to_string_pretty(&report)?;
-    println!("{json}");
+    out!("{json}")?;
     if let Some(path) = &args.json {
         write_atomic(path, |w| {
             w.write_all(json.as_bytes())?;

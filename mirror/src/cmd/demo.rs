@@ -14,6 +14,7 @@ use meshtwin_mirror::studio::{
 };
 
 use super::atomic::write_atomic;
+use crate::cmd::out;
 
 /// Arguments of `meshtwin demo`.
 #[derive(Args, Debug)]
@@ -200,7 +201,7 @@ pub fn run(args: &DemoArgs) -> Result<()> {
         .context("running the two-studio demo")?;
     print_report(&report);
     let json = serde_json::to_string(&report)?;
-    println!("{json}");
+    out!("{json}")?;
     if let Some(path) = &args.json {
         write_atomic(path, |w| {
             w.write_all(json.as_bytes())?;

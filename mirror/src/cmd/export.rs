@@ -16,6 +16,7 @@ use meshtwin::{Geometry, Scene};
 
 use crate::cmd::atomic::{check_not_inputs, write_atomic};
 use crate::cmd::io::read_scene;
+use crate::cmd::out;
 
 /// The export formats.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
@@ -203,11 +204,11 @@ pub fn run(args: &ExportArgs) -> Result<()> {
         triangles,
         "exported"
     );
-    println!(
+    out!(
         "wrote {} ({format:?}): {} members, {faces} patches, {triangles} triangles{net_note}",
         args.out.display(),
         model.members.len()
-    );
+    )?;
     Ok(())
 }
 

@@ -11,6 +11,7 @@ use meshtwin::inverse::{InverseOptions, MeshFormat, TargetMesh, inverse};
 
 use super::atomic::{Output, check_distinct, check_not_inputs, write_all_atomic};
 use super::io::read_scene;
+use crate::cmd::out;
 
 /// Arguments of `meshtwin inverse`.
 #[derive(Args, Debug)]
@@ -62,7 +63,7 @@ pub fn run(args: &InverseArgs) -> Result<()> {
         outputs.push((path, Box::new(|w| Ok(r.write(w)?))));
     }
     write_all_atomic(outputs)?;
-    println!(
+    out!(
         "{}: deviation {:.2} mm RMS, {:.2} mm max; {} member sides at limits; {} tight bends; {} anchors off the surface; {:.2} s",
         if r.reached { "reached" } else { "not reached" },
         r.deviation.rms * 1e3,
@@ -71,7 +72,7 @@ pub fn run(args: &InverseArgs) -> Result<()> {
         r.tight_bends.len(),
         r.anchors_off_surface.len(),
         r.seconds
-    );
+    )?;
     for w in &r.warnings {
         eprintln!("warning: {w}");
     }

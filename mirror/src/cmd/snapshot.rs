@@ -12,6 +12,7 @@ use meshtwin::Geometry;
 use meshtwin::export::{Snapshot, validate_snapshot_name};
 
 use crate::cmd::atomic::{check_not_inputs, write_atomic};
+use crate::cmd::out;
 
 /// The store used when no --dir is given.
 const DEFAULT_DIR: &str = "snapshots";
@@ -188,7 +189,7 @@ pub fn run(args: &SnapshotArgs) -> Result<()> {
             replace,
         } => {
             let path = save(dir, name, geometry, *replace, SystemTime::now())?;
-            println!("saved {name} to {}", path.display());
+            out!("saved {name} to {}", path.display())?;
         }
         SnapshotAction::List { dir } => {
             let (entries, problems) = list(dir)?;
@@ -199,15 +200,18 @@ pub fn run(args: &SnapshotArgs) -> Result<()> {
                 eprintln!("no snapshots in {}", dir.display());
             }
             for e in entries {
-                println!(
+                out!(
                     "{}  {}  {} vertices, {} members",
-                    e.saved, e.name, e.vertices, e.members
-                );
+                    e.saved,
+                    e.name,
+                    e.vertices,
+                    e.members
+                )?;
             }
         }
         SnapshotAction::Load { name, out, dir } => {
             let s = load(dir, name, out)?;
-            println!("loaded {name} (saved {}) to {}", s.saved, out.display());
+            out!("loaded {name} (saved {}) to {}", s.saved, out.display())?;
         }
     }
     Ok(())
