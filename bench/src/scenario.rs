@@ -308,7 +308,7 @@ impl Scenario {
         let scene = Scene::read(std::io::BufReader::new(file))
             .map_err(|e| BenchError::Scenario(format!("{}: {e}", scene_path.display())))?;
         let large = scene.edge_count() > 2000;
-        Ok(Scenario {
+        let scenario = Scenario {
             name: doc.name,
             description: doc.description,
             scene,
@@ -318,7 +318,22 @@ impl Scenario {
             dr: doc.dr.unwrap_or(!large),
             peer: doc.peer.unwrap_or(!large),
             load: doc.load,
-        })
+        };
+        // The shape's terms are each finite, but their sum may still throw a vertex beyond
+        // any room; the sculpted target is refused then, naming the vertex.
+        let max = meshtwin::scene::MAX_COORDINATE;
+        if let Some((v, p)) = scenario
+            .target(1.0)
+            .into_iter()
+            .enumerate()
+            .find(|(_, p)| p.iter().any(|c| !(c.abs() <= max)))
+        {
+            return Err(BenchError::Scenario(format!(
+                "{}: the shape moves vertex {v} to {p:?}, not a finite point within {max} m",
+                path.display()
+            )));
+        }
+        Ok(scenario)
     }
 
     /// The scenario's load as the reconstruction model's gravity ([`meshtwin::Gravity`]: the
