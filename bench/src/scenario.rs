@@ -326,7 +326,7 @@ impl Scenario {
             .target(1.0)
             .into_iter()
             .enumerate()
-            .find(|(_, p)| p.iter().any(|c| !(c.abs() <= max)))
+            .find(|(_, p)| p.iter().any(|c| !c.is_finite() || c.abs() > max))
         {
             return Err(BenchError::Scenario(format!(
                 "{}: the shape moves vertex {v} to {p:?}, not a finite point within {max} m",
