@@ -42,8 +42,9 @@ pub struct MeshProblems {
     pub irregular_vertices: Vec<(usize, usize)>,
     /// Vertex pairs `(a, b, distance)` closer than [`COINCIDENT_DISTANCE`], `a < b`, metres.
     pub coincident_vertices: Vec<(usize, usize, f64)>,
-    /// Whether the search stopped listing coincident pairs at
-    /// [`crate::overlap::MAX_CLOSE_PAIRS`] (there may be more).
+    /// Whether the search stopped listing coincident pairs early, at
+    /// [`crate::overlap::MAX_CLOSE_PAIRS`] or at its budget of measured distances (there may
+    /// be more).
     pub coincident_vertices_capped: bool,
     /// The mesh's connected parts, by their first vertex (one for a joined mesh).
     pub parts: Vec<Part>,
@@ -153,8 +154,10 @@ fn named<T>(items: &[T], name: impl Fn(&T) -> String) -> String {
 
 /// What T-Modules cannot build in `scene`'s mesh, at its start geometry (see the module's
 /// documentation). Linear in the vertices, modules and faces (coincident vertices by a uniform
-/// grid of cells [`COINCIDENT_DISTANCE`] wide).
-pub fn mesh_problems(scene: &Scene) -> MeshProblems {
+/// grid of cells [`COINCIDENT_DISTANCE`] wide). An error only for a scene changed into one
+/// [`Scene::validate`] refuses.
+pub fn mesh_problems(scene: &Scene) -> crate::Result<MeshProblems> {
+    scene.validate()?;
     let t = scene.topology();
     let n = scene.vertices.len();
     // A vertex is on the boundary when a side at it borders one face only, or is a frame
@@ -180,7 +183,7 @@ pub fn mesh_problems(scene: &Scene) -> MeshProblems {
         .collect();
     let (coincident_vertices, coincident_vertices_capped) =
         crate::overlap::close_pairs(&scene.vertices, COINCIDENT_DISTANCE);
-    MeshProblems {
+    Ok(MeshProblems {
         irregular_vertices,
         coincident_vertices,
         coincident_vertices_capped,
@@ -189,7 +192,7 @@ pub fn mesh_problems(scene: &Scene) -> MeshProblems {
         self_crossing_faces: (0..t.faces().len())
             .filter(|&f| crosses_itself(t.faces()[f].map(|v| scene.vertices[v])))
             .collect(),
-    }
+    })
 }
 
 /// The connected parts of `scene`'s mesh (vertices joined by a module or a face), by their
@@ -322,13 +325,13 @@ mod tests {
             Grid::new(5, 6, 0.3, Sides::ALL).build().unwrap(),
             obj(&grid_obj(4, 4), vec![0, 1, 2, 3]),
         ] {
-            let p = mesh_problems(&s);
+            let p = mesh_problems(&s).unwrap();
             assert!(p.is_empty(), "{p:?}");
             assert!(p.warnings().is_empty());
             assert_eq!(p.parts.len(), 1);
         }
         // A grid framed on no side: only that.
-        let p = mesh_problems(&Grid::new(3, 3, 0.3, Sides::default()).build().unwrap());
+        let p = mesh_problems(&Grid::new(3, 3, 0.3, Sides::default()).build().unwrap()).unwrap();
         assert!(p.no_anchors, "{p:?}");
         let w = p.warnings();
         assert_eq!(w.len(), 1, "{w:?}");
@@ -348,7 +351,7 @@ mod tests {
             let c = |i: usize| 2 + (2 * k + i) % 10;
             text += &format!("f 1 {} {} {}\n", c(0), c(1), c(2));
         }
-        let p = mesh_problems(&obj(&text, vec![1, 2, 3]));
+        let p = mesh_problems(&obj(&text, vec![1, 2, 3])).unwrap();
         assert_eq!(p.irregular_vertices, vec![(0, 5)], "{p:?}");
         let w = p.warnings();
         assert_eq!(w.len(), 1, "{w:?}");
@@ -362,7 +365,7 @@ mod tests {
     fn a_closed_cube_has_eight_interior_vertices_of_valence_three_named_five() {
         let text = "v 0 0 0\nv 0.3 0 0\nv 0.3 0.3 0\nv 0 0.3 0\nv 0 0 0.3\nv 0.3 0 0.3\nv 0.3 0.3 0.3\nv 0 0.3 0.3\n\
                     f 1 4 3 2\nf 5 6 7 8\nf 1 2 6 5\nf 2 3 7 6\nf 3 4 8 7\nf 4 1 5 8\n";
-        let p = mesh_problems(&obj(text, vec![0, 1]));
+        let p = mesh_problems(&obj(text, vec![0, 1])).unwrap();
         assert_eq!(
             p.irregular_vertices,
             (0..8).map(|v| (v, 3)).collect::<Vec<_>>()
@@ -382,7 +385,7 @@ mod tests {
         let text = "v 0 0 0\nv 0.3 0 0\nv 0.3 0.3 0\nv 0 0.3 0\n\
                     v 0.3 0 0\nv 0.6 0 0\nv 0.6 0.3 0\nv 0.3 0.3 0.0002\n\
                     f 1 2 3 4\nf 5 6 7 8\n";
-        let p = mesh_problems(&obj(text, vec![0, 3]));
+        let p = mesh_problems(&obj(text, vec![0, 3])).unwrap();
         assert_eq!(p.coincident_vertices.len(), 2, "{p:?}");
         assert_eq!(
             (p.coincident_vertices[0].0, p.coincident_vertices[0].1),
@@ -418,7 +421,7 @@ mod tests {
             "the mesh falls into 2 parts that no module joins, and 1 of them holds no anchor, so nothing holds it in place (the part of vertex 4: 4 vertices)"
         );
         // Anchored in both parts: only the coincident pairs remain.
-        let p = mesh_problems(&obj(text, vec![0, 5]));
+        let p = mesh_problems(&obj(text, vec![0, 5])).unwrap();
         assert_eq!(p.warnings().len(), 1, "{p:?}");
     }
 
@@ -427,7 +430,7 @@ mod tests {
     #[test]
     fn a_face_crossing_itself_in_its_plane_is_named() {
         let bowtie = "v 0 0 0\nv 0.3 0 0\nv 0 0.3 0\nv 0.3 0.3 0\nf 1 2 3 4\n";
-        let p = mesh_problems(&obj(bowtie, vec![0, 1]));
+        let p = mesh_problems(&obj(bowtie, vec![0, 1])).unwrap();
         assert_eq!(p.self_crossing_faces, vec![0], "{p:?}");
         let w = p.warnings();
         assert_eq!(w.len(), 1, "{w:?}");
@@ -439,11 +442,13 @@ mod tests {
         );
         let lifted = "v 0 0 0\nv 0.3 0 0\nv 0 0.3 0.05\nv 0.3 0.3 0\nf 1 2 3 4\n";
         assert_eq!(
-            mesh_problems(&obj(lifted, vec![0, 1])).self_crossing_faces,
+            mesh_problems(&obj(lifted, vec![0, 1]))
+                .unwrap()
+                .self_crossing_faces,
             vec![0]
         );
         let dart = "v 0 0 0\nv 0.4 0 0\nv 0.1 0.1 0\nv 0 0.4 0\nf 1 2 3 4\n";
-        assert!(mesh_problems(&obj(dart, vec![0, 1])).is_empty());
+        assert!(mesh_problems(&obj(dart, vec![0, 1])).unwrap().is_empty());
         // Many faces: the warning names five and counts the rest.
         let mut many = String::new();
         for k in 0..7 {
@@ -457,7 +462,7 @@ mod tests {
             many += &format!("f {} {} {} {}\n", b, b + 1, b + 2, b + 3);
         }
         let anchors = (0..7).map(|k| 4 * k).collect();
-        let w = mesh_problems(&obj(&many, anchors)).warnings();
+        let w = mesh_problems(&obj(&many, anchors)).unwrap().warnings();
         assert_eq!(w.len(), 1, "{w:?}");
         assert!(
             w[0].starts_with(

@@ -140,7 +140,7 @@ pub struct SoftMode {
 }
 
 /// A reconstructed (or predicted) geometry.
-#[derive(Clone, Debug, Default, PartialEq, Serialize, Deserialize)]
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Geometry {
     /// Always [`GEOMETRY_FORMAT`].
@@ -165,12 +165,28 @@ pub struct Geometry {
     pub warnings: Vec<String>,
 }
 
+impl Default for Geometry {
+    /// An empty geometry with its format tag ([`GEOMETRY_FORMAT`]), not converged.
+    fn default() -> Self {
+        Geometry {
+            format: GEOMETRY_FORMAT.to_string(),
+            vertices: Vec::new(),
+            members: Vec::new(),
+            converged: false,
+            iterations: 0,
+            seconds: 0.0,
+            residuals: Residuals::default(),
+            terms: Vec::new(),
+            warnings: Vec::new(),
+        }
+    }
+}
+
 impl Geometry {
     /// A shape no solve produced (designed, measured, or a solve's answer moved): these
     /// vertices and member polylines, marked converged, with no iterations and no residuals.
     pub fn of_shape(vertices: Vec<[f64; 3]>, members: Vec<Vec<[f64; 3]>>) -> Self {
         Geometry {
-            format: GEOMETRY_FORMAT.to_string(),
             vertices,
             members,
             converged: true,
@@ -246,29 +262,22 @@ impl Geometry {
     /// Checks that every coordinate (vertices and member points) is finite and within
     /// [`crate::scene::MAX_COORDINATE`] of the origin, as a scene's are.
     pub fn check_coordinates(&self) -> Result<()> {
-        let max = crate::scene::MAX_COORDINATE;
-        let far = |p: &[f64; 3]| p.iter().copied().find(|c| !c.is_finite() || c.abs() > max);
-        let refuse = |what: String, c: f64| {
-            Err(Error::invalid(
-                what,
-                format!(
-                    "coordinate {} is not a finite number within {max} m",
-                    crate::module::num(c)
-                ),
-            ))
-        };
+        use crate::scene::{far_coordinate, far_coordinate_error};
         for (i, v) in self.vertices.iter().enumerate() {
-            if let Some(c) = far(v) {
-                return refuse(format!("geometry vertex {i}"), c);
+            if let Some(c) = far_coordinate(v) {
+                return Err(far_coordinate_error(format!("geometry vertex {i}"), c));
             }
         }
         for (e, m) in self.members.iter().enumerate() {
             if let Some((k, c)) = m
                 .iter()
                 .enumerate()
-                .find_map(|(k, q)| far(q).map(|c| (k, c)))
+                .find_map(|(k, q)| far_coordinate(q).map(|c| (k, c)))
             {
-                return refuse(format!("geometry member {e} point {k}"), c);
+                return Err(far_coordinate_error(
+                    format!("geometry member {e} point {k}"),
+                    c,
+                ));
             }
         }
         Ok(())

@@ -32,8 +32,8 @@ pub struct Overlaps {
     /// Vertex pairs `(a, b, distance)` whose centres are closer than two cylinder radii,
     /// metres, `a < b`.
     pub close_vertices: Vec<(usize, usize, f64)>,
-    /// Whether the search stopped listing close pairs at [`MAX_CLOSE_PAIRS`] (there may be
-    /// more, and a closer one).
+    /// Whether the search stopped listing close pairs early, at [`MAX_CLOSE_PAIRS`] or at its
+    /// budget of measured distances (there may be more, and a closer one).
     pub close_vertices_capped: bool,
     /// Face corners `(face, vertex, angle)` whose two members make less than
     /// [`MIN_CORNER_ANGLE`], radians.
@@ -150,15 +150,23 @@ fn angle(a: V3, b: V3) -> Option<f64> {
 /// linear in the vertices in time and memory.
 pub const MAX_CLOSE_PAIRS: usize = 10_000;
 
+/// Most distances the close-pair search measures per vertex (beyond a fixed allowance of a
+/// million): where the cells cannot separate the vertices (coordinates so large, or a reach
+/// so small, that the cell indices saturate), it stops here instead of measuring every pair.
+const MEASURED_PER_VERTEX: usize = 64;
+
 /// The vertex pairs `(a, b, distance)`, `a < b`, whose positions are closer than `reach`
 /// (none when `reach` is not a positive number), by a uniform grid of cells `reach` wide:
 /// linear in the vertices. Non-finite positions are skipped. The search stops at
-/// [`MAX_CLOSE_PAIRS`] pairs; the flag says whether it did (there may be more).
+/// [`MAX_CLOSE_PAIRS`] pairs, or once it has measured [`MEASURED_PER_VERTEX`] distances a
+/// vertex (and a million more); the flag says whether it did (there may be more).
 pub(crate) fn close_pairs(vertices: &[[f64; 3]], reach: f64) -> (Vec<(usize, usize, f64)>, bool) {
     let mut pairs = Vec::new();
     if !(reach > 0.0 && reach.is_finite()) {
         return (pairs, false);
     }
+    let budget = vertices.len().saturating_mul(MEASURED_PER_VERTEX) + 1_000_000;
+    let mut measured = 0usize;
     // Cells are a filter only (every pair found is measured), so coordinates far beyond
     // any room (or a radius far below any module) may share the saturated end cells.
     let cell = |p: [f64; 3]| p.map(|c| ((c / reach).floor() as i64).clamp(-(1 << 52), 1 << 52));
@@ -181,6 +189,11 @@ pub(crate) fn close_pairs(vertices: &[[f64; 3]], reach: f64) -> (Vec<(usize, usi
                     };
                     for &u in list {
                         if u > v {
+                            measured += 1;
+                            if measured > budget {
+                                pairs.sort_by_key(|&(a, b, _)| (a, b));
+                                return (pairs, true);
+                            }
                             let d = (v3(vertices[u]) - v3(*p)).norm();
                             if d < reach {
                                 if pairs.len() == MAX_CLOSE_PAIRS {
@@ -201,8 +214,10 @@ pub(crate) fn close_pairs(vertices: &[[f64; 3]], reach: f64) -> (Vec<(usize, usi
 
 /// The self-intersections of the form with vertex centres `vertices` over `topology`, for
 /// vertex cylinders of radius `radius` (metres). Non-finite positions are skipped, and so
-/// are the vertices `vertices` lacks.
+/// are the vertices `vertices` lacks (and the positions it has beyond them).
 pub fn overlaps(topology: &Topology, vertices: &[[f64; 3]], radius: f64) -> Overlaps {
+    // Positions beyond the topology's vertices are no vertices of the form.
+    let vertices = &vertices[..vertices.len().min(topology.vertex_count())];
     let (close_vertices, close_vertices_capped) = close_pairs(vertices, 2.0 * radius);
     let mut found = Overlaps {
         close_vertices,

@@ -210,9 +210,9 @@ impl Options {
             return Err(crate::Error::invalid(
                 "options",
                 format!(
-                    "the tolerance must be {MIN_TOLERANCE} to {MAX_TOLERANCE} m, not {}: below, \
-                     no step of a room-sized mesh in double precision is that small; above, \
-                     any step passes",
+                    "the tolerance must be {:e} to {MAX_TOLERANCE} m, not {}: below, no step of a \
+                     room-sized mesh in double precision is that small; above, any step passes",
+                    MIN_TOLERANCE,
                     crate::module::num(self.tolerance)
                 ),
             ));
@@ -345,6 +345,7 @@ impl Reconstructor {
     /// checkpoint taken by another reconstructor is a warm start only: its last answer is not
     /// returned for a repeated frame here.
     pub fn restore(&mut self, checkpoint: &Checkpoint) -> Result<()> {
+        self.scene.validate()?;
         let (nv, ne) = (self.scene.vertices.len(), self.scene.edge_count());
         let p = &self.scene.module;
         let points = p.layout(p.span_min(), p.span_min()).point_count();

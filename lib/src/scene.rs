@@ -85,8 +85,27 @@ pub struct Scene {
     topology: Topology,
 }
 
+/// The first coordinate of `p` that is not a finite number within [`MAX_COORDINATE`] of the
+/// origin, if any.
+pub(crate) fn far_coordinate(p: &[f64; 3]) -> Option<f64> {
+    p.iter()
+        .copied()
+        .find(|c| !c.is_finite() || c.abs() > MAX_COORDINATE)
+}
+
+/// The error naming `what` for a coordinate [`far_coordinate`] found.
+pub(crate) fn far_coordinate_error(what: String, c: f64) -> Error {
+    Error::invalid(
+        what,
+        format!(
+            "coordinate {} is not a finite number within {MAX_COORDINATE} m",
+            crate::module::num(c)
+        ),
+    )
+}
+
 impl Scene {
-    /// Builds and validates a scene. `edges = None` derives the edges from the faces (see
+    /// Builds and validates a scene ([`Scene::validate`]); the anchors are sorted. `edges = None` derives the edges from the faces (see
     /// [`Topology::new`] for the order). With explicit edges, a face side joining two anchors
     /// may be left out: it is the rigid frame, not a module.
     pub fn new(
@@ -97,46 +116,14 @@ impl Scene {
         sensors: Sensors,
         module: ModuleParams,
     ) -> Result<Self> {
-        for (i, v) in vertices.iter().enumerate() {
-            if let Some(c) = v
-                .iter()
-                .find(|c| !c.is_finite() || c.abs() > MAX_COORDINATE)
-            {
-                return Err(Error::invalid(
-                    format!("scene vertex {i}"),
-                    format!(
-                        "coordinate {} is not a finite number within {MAX_COORDINATE} m",
-                        crate::module::num(*c)
-                    ),
-                ));
-            }
-        }
-        module.validate()?;
-        let mut sorted = anchors.clone();
+        let mut sorted = anchors;
         sorted.sort_unstable();
         let is_anchor = |v: usize| sorted.binary_search(&v).is_ok();
         let topology = Topology::with_frame(vertices.len(), edges, faces, &|a, b| {
             is_anchor(a) && is_anchor(b)
         })
         .map_err(|e| Error::invalid("scene", e.to_string()))?;
-        for (k, &a) in anchors.iter().enumerate() {
-            if a >= vertices.len() {
-                return Err(Error::invalid(
-                    format!("scene anchor {k}"),
-                    format!(
-                        "vertex index {a} is out of range (the scene has {} vertices)",
-                        vertices.len()
-                    ),
-                ));
-            }
-        }
-        if let Some(w) = sorted.windows(2).find(|w| w[0] == w[1]) {
-            return Err(Error::invalid(
-                "scene anchors",
-                format!("vertex {} is listed twice", w[0]),
-            ));
-        }
-        Ok(Scene {
+        let scene = Scene {
             name: None,
             vertices,
             anchors: sorted,
@@ -144,17 +131,23 @@ impl Scene {
             prior: Prior::None,
             module,
             topology,
-        })
+        };
+        scene.validate()?;
+        Ok(scene)
     }
 
     /// Checks that what [`Scene::new`] checked still holds after the public fields were
     /// changed: one vertex per vertex of the topology, coordinates finite and within
     /// [`MAX_COORDINATE`], anchors sorted, each listed once and in range, every frame side
     /// (fixed when the scene was built) still between two anchors, and valid module
-    /// parameters. Every computation on a scene passes through it ([`crate::Frame::check`],
-    /// [`crate::Geometry::check`], [`crate::Geometry::check_layout`], [`Scene::write`]): a
-    /// scene changed into one `Scene::new` refuses is an error there, never a panic or an
-    /// answer for another scene.
+    /// parameters. The library's entry points that take a scene call it first (reconstruction
+    /// through [`crate::Frame::check`], [`crate::Geometry::check`] and
+    /// [`crate::Geometry::check_layout`], [`crate::Reconstructor::restore`],
+    /// [`crate::measure::displaced`], [`crate::inverse::inverse`],
+    /// [`crate::buildable::mesh_problems`], [`crate::surface::SceneNet::new`],
+    /// [`Scene::write`]): a scene changed into one `Scene::new` refuses is an error there,
+    /// never a panic or an answer for another scene. The scene's own accessors
+    /// ([`Scene::is_anchor`], [`Scene::edges_outside_module_range`]) assume a valid scene.
     pub fn validate(&self) -> Result<()> {
         let n = self.topology.vertex_count();
         if self.vertices.len() != n {
@@ -168,17 +161,8 @@ impl Scene {
             ));
         }
         for (i, v) in self.vertices.iter().enumerate() {
-            if let Some(c) = v
-                .iter()
-                .find(|c| !c.is_finite() || c.abs() > MAX_COORDINATE)
-            {
-                return Err(Error::invalid(
-                    format!("scene vertex {i}"),
-                    format!(
-                        "coordinate {} is not a finite number within {MAX_COORDINATE} m",
-                        crate::module::num(*c)
-                    ),
-                ));
+            if let Some(c) = far_coordinate(v) {
+                return Err(far_coordinate_error(format!("scene vertex {i}"), c));
             }
         }
         if let Some(k) = self.anchors.iter().position(|&a| a >= n) {

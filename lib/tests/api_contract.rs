@@ -353,7 +353,7 @@ fn mesh_problems_of_a_collapsed_grid_is_not_quadratic() {
     // 80 x 80 vertices within 1 mm: mesh_problems collects every pair (20 million, ~0.5 GB),
     // though its warning names only a few. At 300 x 300 (allowed by Grid) it is 4e9 pairs.
     let s = Grid::new(80, 80, 1e-9, Sides::WALL).build().unwrap();
-    let p = buildable::mesh_problems(&s);
+    let p = buildable::mesh_problems(&s).unwrap();
     assert_eq!(p.coincident_vertices.len(), overlap::MAX_CLOSE_PAIRS);
     assert!(p.coincident_vertices_capped);
     assert!(

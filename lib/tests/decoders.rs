@@ -36,13 +36,30 @@ fn the_seeds_are_accepted() {
         meshtwin::inverse::TargetMesh::read(*bytes, *format, 1.0)
             .unwrap_or_else(|e| panic!("{format:?} seed: {e}"));
     }
-    let scene = checks::seed_scene();
-    meshtwin::Frame::read(seed!("grid.frame.json"))
-        .and_then(|f| f.check(&scene))
-        .expect("frame seed");
-    meshtwin::Geometry::read(seed!("grid.geometry.json"))
-        .and_then(|g| g.check_layout(&scene))
-        .expect("geometry seed");
+    for (scene, frame, geometry) in [
+        (
+            checks::seed_scene(),
+            seed!("grid.frame.json"),
+            seed!("grid.geometry.json"),
+        ),
+        (
+            checks::framed_scene(),
+            seed!("framed.frame.json"),
+            seed!("framed.geometry.json"),
+        ),
+    ] {
+        meshtwin::Frame::read(frame)
+            .and_then(|f| f.check(&scene))
+            .expect("frame seed");
+        meshtwin::Geometry::read(geometry)
+            .and_then(|g| g.check_layout(&scene))
+            .expect("geometry seed");
+        assert!(
+            checks::geometry_export(geometry, &scene),
+            "geometry seed exports"
+        );
+        assert!(checks::frame(frame, &scene), "frame seed reconstructs");
+    }
     meshtwin::export::Snapshot::read(seed!("grid.snapshot.json")).expect("snapshot seed");
     meshtwin::generate::read_obj_quads(seed!("quads.obj")).expect("quad seed");
 }
@@ -93,9 +110,11 @@ fn quad_meshes() {
 
 #[test]
 fn geometries_and_their_exports() {
-    let scene = checks::seed_scene();
-    let n = fuzz(1024, of(seed!("grid.geometry.json"), Kind::Json), |b| {
-        checks::geometry_export(b, &scene)
+    let scenes = [checks::seed_scene(), checks::framed_scene()];
+    let seeds = [seed!("grid.geometry.json"), seed!("framed.geometry.json")];
+    let inputs = (0..2usize).prop_flat_map(move |k| (Just(k), of(seeds[k], Kind::Json)));
+    let n = fuzz(1024, inputs, |(k, b)| {
+        checks::geometry_export(b, &scenes[*k])
     });
     reached("geometries", n, 1024, 8);
 }
@@ -103,9 +122,9 @@ fn geometries_and_their_exports() {
 #[test]
 fn frames_and_their_reconstructions() {
     // Each accepted frame is reconstructed: fewer cases.
-    let scene = checks::seed_scene();
-    let n = fuzz(256, of(seed!("grid.frame.json"), Kind::Json), |b| {
-        checks::frame(b, &scene)
-    });
+    let scenes = [checks::seed_scene(), checks::framed_scene()];
+    let seeds = [seed!("grid.frame.json"), seed!("framed.frame.json")];
+    let inputs = (0..2usize).prop_flat_map(move |k| (Just(k), of(seeds[k], Kind::Json)));
+    let n = fuzz(256, inputs, |(k, b)| checks::frame(b, &scenes[*k]));
     reached("frames", n, 256, 5);
 }

@@ -79,11 +79,10 @@ fn insert_into(knots: &mut Vec<f64>, control: &mut Vec<[f64; 3]>, p: usize, t: f
     *control = out;
 }
 
-/// The knots of `target` missing from `source`, counting multiplicity; an error when `source`
-/// holds a knot that `target` lacks (then `target` is not a refinement).
-/// Refuses knots to insert into a curve of `degree` over `knots` that are not finite or lie
-/// outside its parameter range `[knots[degree], knots[knots.len() - 1 - degree]]` (knot
-/// insertion there would leave a knot vector that is not a curve's), after checking the
+/// Refuses knots to insert into a curve of `degree` over `knots` that are not finite, lie
+/// outside its parameter range `[knots[degree], knots[knots.len() - 1 - degree]]`, or would
+/// repeat a knot more than `degree` times inside the range or `degree + 1` times at its ends
+/// (either would leave a knot vector that is not a clamped curve's), after checking the
 /// curve's own knots for `count` control points.
 fn check_insertions(knots: &[f64], degree: usize, count: usize, insert: &[f64]) -> Result<()> {
     check_knots(knots, degree, count, "knot insertion: the curve")?;
@@ -94,9 +93,28 @@ fn check_insertions(knots: &[f64], degree: usize, count: usize, insert: &[f64]) 
             format!("knot {t} is not a number within the curve's parameter range [{lo}, {hi}]"),
         ));
     }
+    for &t in insert {
+        let times = knots.iter().chain(insert).filter(|&&k| k == t).count();
+        let most = if t == lo || t == hi {
+            degree + 1
+        } else {
+            degree
+        };
+        if times > most {
+            return Err(Error::invalid(
+                "knot insertion",
+                format!(
+                    "knot {t} would be repeated {times} times, more than the {most} a curve of \
+                     degree {degree} holds there"
+                ),
+            ));
+        }
+    }
     Ok(())
 }
 
+/// The knots of `target` missing from `source`, counting multiplicity; an error when `source`
+/// holds a knot that `target` lacks (then `target` is not a refinement).
 fn knots_to_insert(source: &[f64], target: &[f64]) -> Result<Vec<f64>> {
     let (mut i, mut j) = (0, 0);
     let mut missing = Vec::new();

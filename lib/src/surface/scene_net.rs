@@ -34,7 +34,7 @@ impl SceneNet {
                 "geometry",
                 format!(
                     "has {} vertices and {} members; the scene has {} vertices and {modules} \
-                     edges: a surface needs one vertex a scene vertex and one member an edge",
+                     edges: a surface needs one vertex per scene vertex and one member per edge",
                     geometry.vertices.len(),
                     geometry.members.len(),
                     scene.vertices.len()
@@ -113,6 +113,6 @@ mod tests {
         let e = SceneNet::new(&scene, &Geometry::default())
             .unwrap_err()
             .to_string();
-        assert!(e.contains("one member an edge"), "{e}");
+        assert!(e.contains("one member per edge"), "{e}");
     }
 }

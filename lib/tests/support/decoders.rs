@@ -9,16 +9,25 @@ use meshtwin::export::{
 };
 use meshtwin::generate::obj_scene;
 use meshtwin::inverse::{MeshFormat, TargetMesh};
-use meshtwin::surface::{Net, Surface};
+use meshtwin::surface::{SceneNet, Surface};
 use meshtwin::{Frame, Geometry, ModuleParams, Options, Scene, Sensors, reconstruct};
 
 /// The seed scene the frame and geometry checks hold documents against: a 3 x 3 grid of 12
 /// T-Modules framed on three sides, with inner and outer bands.
 pub const SEED_SCENE: &[u8] = include_bytes!("../data/decoders/grid.scene.json");
 
+/// The same grid with its frame sides left out (the rigid frame between its anchors: top,
+/// left and right), 6 T-Modules: the seed for documents over a framed scene.
+pub const FRAMED_SCENE: &[u8] = include_bytes!("../data/decoders/framed.scene.json");
+
 /// The seed scene, read.
 pub fn seed_scene() -> Scene {
     Scene::read(SEED_SCENE).expect("the seed scene reads")
+}
+
+/// The framed seed scene, read.
+pub fn framed_scene() -> Scene {
+    Scene::read(FRAMED_SCENE).expect("the framed seed scene reads")
 }
 
 /// The target-mesh readers (the inverse's OBJ, STL, PLY and glTF binary): an accepted mesh has
@@ -75,7 +84,7 @@ pub fn scene(bytes: &[u8]) -> bool {
         again.topology().edge_vertices(),
         scene.topology().edge_vertices()
     );
-    let _ = meshtwin::buildable::mesh_problems(&scene);
+    meshtwin::buildable::mesh_problems(&scene).expect("an accepted scene is valid");
     true
 }
 
@@ -114,14 +123,9 @@ pub fn geometry_export(bytes: &[u8], scene: &Scene) -> bool {
     if g.check_layout(scene).is_err() {
         return false;
     }
-    let topology = scene.topology();
-    let edges = topology.edge_vertices();
-    let net = Net {
-        edges: &edges,
-        faces: topology.faces(),
-        members: &g.members,
-    };
-    let Ok(surface) = Surface::build(&net) else {
+    // As `meshtwin export` builds it: the frame sides straight between their anchors.
+    let net = SceneNet::new(scene, &g).expect("a geometry of the scene's layout makes its net");
+    let Ok(surface) = Surface::build(&net.net()) else {
         return false;
     };
     let mesh = surface.tessellate(3).ok();
@@ -177,6 +181,6 @@ pub fn quad_obj(bytes: &[u8]) -> bool {
     let mut out = Vec::new();
     scene.write(&mut out).expect("an accepted scene writes");
     Scene::read(out.as_slice()).expect("a generated scene reads back");
-    let _ = meshtwin::buildable::mesh_problems(&scene);
+    meshtwin::buildable::mesh_problems(&scene).expect("an accepted scene is valid");
     true
 }

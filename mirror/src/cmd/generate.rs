@@ -189,7 +189,7 @@ pub fn run(args: &GenerateArgs) -> Result<()> {
     warn_outside_module_range(&scene, matches!(args.kind, GenerateKind::Obj { .. }));
     // What T-Modules cannot build: only an OBJ mesh can have most of it, but a grid framed on
     // no side has no anchor.
-    for w in meshtwin::buildable::mesh_problems(&scene).warnings() {
+    for w in meshtwin::buildable::mesh_problems(&scene)?.warnings() {
         tracing::warn!("{w}");
     }
     match &args.out {

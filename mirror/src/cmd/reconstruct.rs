@@ -89,7 +89,7 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
     );
     if !(lo..=hi).contains(&args.tolerance) {
         anyhow::bail!(
-            "--tolerance must be {lo} to {hi} metres, got {}",
+            "--tolerance must be {lo:e} to {hi} metres, got {:e}",
             args.tolerance
         );
     }
