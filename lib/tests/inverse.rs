@@ -519,3 +519,56 @@ fn the_warnings_speak_of_the_geometry_returned() {
         "{warnings:?}"
     );
 }
+
+#[test]
+fn a_target_in_other_units_or_off_the_frame_is_warned_of() {
+    let scene = wall();
+    let f = wall_bulge(0.1);
+    let target = height_field(&f, [-0.3, 1.8], [-0.3, 2.1], 0.1);
+    let good = inverse(&scene, &target, &InverseOptions::default()).unwrap();
+    assert!(
+        !good.report.warnings.iter().any(|w| w.contains("units")),
+        "{:?}",
+        good.report.warnings
+    );
+    // The same surface in millimetres read as metres: its corner at the origin still passes
+    // by the frame's corner anchor.
+    let mm = TargetMesh::new(
+        target
+            .positions
+            .iter()
+            .map(|p| p.map(|c| c * 1000.0))
+            .collect(),
+        target.triangles.clone(),
+    )
+    .unwrap();
+    let inv = inverse(&scene, &mm, &InverseOptions::default()).unwrap();
+    assert!(
+        inv.report
+            .warnings
+            .iter()
+            .any(|w| w.contains("times the scene's size") && w.contains("other units")),
+        "{:?}",
+        inv.report.warnings
+    );
+    // Lifted 30 cm off the frame: every anchor is off it.
+    let lifted = TargetMesh::new(
+        target
+            .positions
+            .iter()
+            .map(|p| [p[0], p[1], p[2] + 0.3])
+            .collect(),
+        target.triangles.clone(),
+    )
+    .unwrap();
+    let inv = inverse(&scene, &lifted, &InverseOptions::default()).unwrap();
+    let n = scene.anchors.len();
+    assert!(
+        inv.report
+            .warnings
+            .iter()
+            .any(|w| w.starts_with(&format!("{n} of the {n} anchors do not lie on the target"))),
+        "{:?}",
+        inv.report.warnings
+    );
+}

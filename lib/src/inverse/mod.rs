@@ -147,6 +147,7 @@ pub struct Inverse {
 /// within [`InverseOptions::max_anchor_distance`] of, bad options.
 pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> Result<Inverse> {
     let started = Instant::now();
+    scene.validate()?;
     check_options(options)?;
     if scene.topology().faces().is_empty() {
         return Err(Error::invalid(
@@ -193,7 +194,12 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
             .map(|v| !scene.is_anchor(v))
             .collect(),
     );
-    let mut warnings = Vec::new();
+    let mut warnings: Vec<String> = target
+        .notes
+        .iter()
+        .map(|n| format!("target: {n}"))
+        .collect();
+    warnings.extend(placement_warnings(scene, target, &anchors_off));
     let mut timing = Timing::default();
     let fit_closest = Arc::new(Mutex::new(PhaseTiming::default()));
     let mut current = displaced(scene, |_| 0.0)?;
@@ -432,6 +438,58 @@ pub fn target_from_geometry(
             .collect(),
     )
 }
+
+/// What says a target is not where the mesh is, though some part of it lies within reach of
+/// an anchor: a size far from the scene's (a file in millimetres or inches read as metres,
+/// or the other way), or no anchor on it (moved, turned, or in another up axis).
+fn placement_warnings(
+    scene: &Scene,
+    target: &TargetMesh,
+    anchors_off: &[AnchorDistance],
+) -> Vec<String> {
+    let mut out = Vec::new();
+    let size = |points: &[[f64; 3]]| {
+        let (lo, hi) = target::bounds_of(points);
+        (0..3).map(|k| (hi[k] - lo[k]).powi(2)).sum::<f64>().sqrt()
+    };
+    let (scene_size, target_size) = (size(&scene.vertices), size(&target.positions));
+    if scene_size > 0.0 && target_size > 0.0 {
+        let ratio = target_size / scene_size;
+        if !(1.0 / SIZE_RATIO..=SIZE_RATIO).contains(&ratio) {
+            let times = if ratio >= 1.0 {
+                format!("{ratio:.0} times")
+            } else {
+                format!("1/{:.0} of", 1.0 / ratio)
+            };
+            out.push(format!(
+                "the target is {times} the scene's size ({target_size:.3} m across against \
+                 {scene_size:.3} m): is it in other units? (a scale of 0.001 reads \
+                 millimetres, 0.0254 inches)"
+            ));
+        }
+    }
+    // Most anchors off the target (a target turned, or in another up axis, may still pass
+    // through a few of them).
+    if !scene.anchors.is_empty() && 4 * anchors_off.len() > 3 * scene.anchors.len() {
+        out.push(format!(
+            "{} of the {} anchors do not lie on the target (the nearest of them is {:.0} mm \
+             off): check its position, units and up axis (glTF is read as y up, the other \
+             formats as z up)",
+            anchors_off.len(),
+            scene.anchors.len(),
+            anchors_off
+                .iter()
+                .map(|a| a.distance)
+                .fold(f64::INFINITY, f64::min)
+                * 1e3
+        ));
+    }
+    out
+}
+
+/// Beyond this ratio of sizes (either way), a target is taken to be in other units than its
+/// scene (a millimetre file is 1000 times, an inch file 39 times).
+const SIZE_RATIO: f64 = 20.0;
 
 fn check_options(o: &InverseOptions) -> Result<()> {
     for (name, v) in [

@@ -7,7 +7,7 @@
 //! dependencies for that. Every reader refuses what it cannot read with an error naming the
 //! format, the line or element, and the problem.
 
-use std::collections::HashMap;
+use std::collections::{HashMap, HashSet};
 use std::io::{Cursor, Read};
 
 use serde_json::Value;
@@ -65,6 +65,10 @@ pub struct TargetMesh {
     pub positions: Vec<[f64; 3]>,
     /// Triangles as indices into `positions`.
     pub triangles: Vec<[usize; 3]>,
+    /// What reading the file left out or mended, one sentence each (primitives of a kind that
+    /// holds no surface, triangles of no area or repeated), for the caller to show: the
+    /// target is the rest.
+    pub notes: Vec<String>,
 }
 
 impl TargetMesh {
@@ -76,11 +80,12 @@ impl TargetMesh {
         reader
             .read_to_end(&mut bytes)
             .map_err(|e| Error::invalid(&what, format!("cannot read: {e}")))?;
+        let mut notes = Vec::new();
         let (positions, triangles) = match format {
             MeshFormat::Obj => read_obj(&bytes)?,
             MeshFormat::Stl => read_stl(&bytes)?,
             MeshFormat::Ply => read_ply(&bytes)?,
-            MeshFormat::Glb => read_glb(&bytes)?,
+            MeshFormat::Glb => read_glb(&bytes, &mut notes)?,
         };
         if !(scale.is_finite() && scale > 0.0) {
             return Err(Error::invalid(
@@ -92,16 +97,21 @@ impl TargetMesh {
             .into_iter()
             .map(|p| [p[0] * scale, p[1] * scale, p[2] * scale])
             .collect();
-        Self::new(positions, triangles).map_err(|e| match e {
+        let mut mesh = Self::new(positions, triangles).map_err(|e| match e {
             Error::Invalid { what: w, message } => Error::invalid(format!("{what}: {w}"), message),
             other => other,
-        })
+        })?;
+        notes.append(&mut mesh.notes);
+        mesh.notes = notes;
+        Ok(mesh)
     }
 
-    /// Welds vertices closer than [`WELD_TOLERANCE`] and checks the mesh: at least one
-    /// triangle, finite coordinates, indices in range, no degenerate triangle (a repeated
-    /// vertex or an area below [`MIN_TRIANGLE_AREA`]), and manifold edges (no edge shared by
-    /// more than two triangles). Unused vertices are dropped.
+    /// Welds vertices closer than [`WELD_TOLERANCE`] and checks the mesh: finite coordinates,
+    /// indices in range, and manifold edges (no edge shared by more than two triangles).
+    /// Degenerate triangles (two corners welded into one, or an area below
+    /// [`MIN_TRIANGLE_AREA`]) and repeats of a triangle (the same three corners) hold no
+    /// surface: they are dropped, and [`TargetMesh::notes`] says how many. At least one
+    /// triangle must remain. Unused vertices are dropped.
     pub fn new(positions: Vec<[f64; 3]>, triangles: Vec<[usize; 3]>) -> Result<Self> {
         if triangles.is_empty() {
             return Err(Error::invalid("target", "the mesh has no triangles"));
@@ -155,13 +165,19 @@ impl TargetMesh {
         }
         let mut tris = Vec::with_capacity(triangles.len());
         let mut edge_use: HashMap<(usize, usize), Vec<usize>> = HashMap::new();
+        let mut seen: HashSet<[usize; 3]> = HashSet::new();
+        // The first triangle dropped of each kind, by its index in the file, and the counts.
+        let (mut coincident, mut flat, mut repeated) =
+            ((None, 0usize), (None, 0usize), (None, 0usize));
+        let dropped = |kind: &mut (Option<usize>, usize), t: usize| {
+            kind.0.get_or_insert(t);
+            kind.1 += 1;
+        };
         for (t, tri) in triangles.iter().enumerate() {
             let w = tri.map(|v| remap[v]);
             if w[0] == w[1] || w[1] == w[2] || w[0] == w[2] {
-                return Err(Error::invalid(
-                    format!("target triangle {t}"),
-                    "is degenerate: two of its corners coincide",
-                ));
+                dropped(&mut coincident, t);
+                continue;
             }
             let area = 0.5
                 * norm(cross(
@@ -169,16 +185,45 @@ impl TargetMesh {
                     sub(welded[w[2]], welded[w[0]]),
                 ));
             if area.is_nan() || area < MIN_TRIANGLE_AREA {
-                return Err(Error::invalid(
-                    format!("target triangle {t}"),
-                    format!("is degenerate: its area is {area:.3e} m^2"),
-                ));
+                dropped(&mut flat, t);
+                continue;
+            }
+            let mut key = w;
+            key.sort_unstable();
+            if !seen.insert(key) {
+                dropped(&mut repeated, t);
+                continue;
             }
             for k in 0..3 {
                 let (a, b) = (w[k], w[(k + 1) % 3]);
                 edge_use.entry((a.min(b), a.max(b))).or_default().push(t);
             }
             tris.push(w);
+        }
+        let mut notes = Vec::new();
+        for ((first, n), what) in [
+            (coincident, "two of whose corners coincide".to_string()),
+            (flat, format!("of an area below {MIN_TRIANGLE_AREA:e} m^2")),
+            (
+                repeated,
+                "repeating an earlier triangle's corners".to_string(),
+            ),
+        ] {
+            if let Some(t) = first {
+                notes.push(format!(
+                    "{n} triangle{} {what} dropped (the first: triangle {t})",
+                    if n == 1 { "" } else { "s" }
+                ));
+            }
+        }
+        if tris.is_empty() {
+            return Err(Error::invalid(
+                "target",
+                format!(
+                    "the mesh has no triangles with a surface ({})",
+                    notes.join("; ")
+                ),
+            ));
         }
         let mut bad: Vec<(&(usize, usize), &Vec<usize>)> =
             edge_use.iter().filter(|(_, ts)| ts.len() > 2).collect();
@@ -197,7 +242,13 @@ impl TargetMesh {
         Ok(TargetMesh {
             positions: welded,
             triangles: tris,
+            notes,
         })
+    }
+
+    /// The corner-wise least and greatest coordinates of its vertices, metres.
+    pub fn bounds(&self) -> ([f64; 3], [f64; 3]) {
+        bounds_of(&self.positions)
     }
 
     /// Total area, square metres.
@@ -210,6 +261,22 @@ impl TargetMesh {
             })
             .sum()
     }
+}
+
+/// The corner-wise least and greatest of `points` (zeros for none).
+pub(crate) fn bounds_of(points: &[[f64; 3]]) -> ([f64; 3], [f64; 3]) {
+    if points.is_empty() {
+        return ([0.0; 3], [0.0; 3]);
+    }
+    points.iter().fold(
+        ([f64::INFINITY; 3], [f64::NEG_INFINITY; 3]),
+        |(lo, hi), p| {
+            (
+                [0, 1, 2].map(|k| lo[k].min(p[k])),
+                [0, 1, 2].map(|k| hi[k].max(p[k])),
+            )
+        },
+    )
 }
 
 pub(crate) fn sub(a: [f64; 3], b: [f64; 3]) -> [f64; 3] {
@@ -283,19 +350,68 @@ fn read_stl(bytes: &[u8]) -> Result<Raw> {
                 .to_ascii_lowercase()
                 .into()
         };
-    let mesh = stl_io::read_stl(&mut Cursor::new(text)).map_err(|e| {
-        Error::invalid(
-            what,
-            format!("starts with \"solid\" but is not ASCII STL ({e}), and not {problem}"),
-        )
-    })?;
-    let positions = mesh
-        .vertices
-        .iter()
-        .map(|v| [v.0[0] as f64, v.0[1] as f64, v.0[2] as f64])
-        .collect();
-    let triangles = mesh.faces.iter().map(|f| f.vertices).collect();
+    // CAD tools write one solid per object, one after another (stl_io reads the first), and
+    // facet normals that the reader does not use (some write `nan`, which stl_io refuses).
+    let mut positions = Vec::new();
+    let mut triangles = Vec::new();
+    let solids = ascii_solids(&text);
+    for (k, solid) in solids.iter().enumerate() {
+        let mesh = stl_io::read_stl(&mut Cursor::new(solid)).map_err(|e| {
+            let which = if solids.len() > 1 {
+                format!(" (solid {} of {})", k + 1, solids.len())
+            } else {
+                String::new()
+            };
+            Error::invalid(
+                what,
+                format!(
+                    "starts with \"solid\" but is not ASCII STL{which} ({e}), and not {problem}"
+                ),
+            )
+        })?;
+        let base = positions.len();
+        positions.extend(
+            mesh.vertices
+                .iter()
+                .map(|v| [v.0[0] as f64, v.0[1] as f64, v.0[2] as f64]),
+        );
+        triangles.extend(mesh.faces.iter().map(|f| f.vertices.map(|v| base + v)));
+    }
     Ok((positions, triangles))
+}
+
+/// An ASCII STL's solids, each from its `solid` line to its `endsolid` line (what follows
+/// the last `endsolid`, when not blank, is a solid of its own, for the reader to refuse),
+/// each facet's normal written as zeros (the reader takes the corners only). `text` is lower
+/// case and starts with `"solid "`.
+fn ascii_solids(text: &[u8]) -> Vec<Vec<u8>> {
+    let mut solids = Vec::new();
+    let mut current: Vec<u8> = Vec::new();
+    for line in text.split_inclusive(|&b| b == b'\n') {
+        let body = line.trim_ascii_start();
+        if body.starts_with(b"facet normal") {
+            current.extend_from_slice(b"facet normal 0 0 0\n");
+        } else if current.iter().all(u8::is_ascii_whitespace)
+            && body.starts_with(b"solid")
+            && body.get(5).is_none_or(|b| b.is_ascii_whitespace())
+        {
+            current.clear();
+            current.extend_from_slice(b"solid ");
+            current.extend_from_slice(body[5..].trim_ascii_start());
+            if !current.ends_with(b"\n") {
+                current.push(b'\n');
+            }
+        } else {
+            current.extend_from_slice(line);
+        }
+        if body.starts_with(b"endsolid") {
+            solids.push(std::mem::take(&mut current));
+        }
+    }
+    if !current.iter().all(u8::is_ascii_whitespace) {
+        solids.push(current);
+    }
+    solids
 }
 
 /// Why `bytes` is not a binary STL (its size against its header's triangle count), or `None`
@@ -709,7 +825,12 @@ fn find(hay: &[u8], needle: &[u8]) -> Option<usize> {
     hay.windows(needle.len()).position(|w| w == needle)
 }
 
-fn read_glb(bytes: &[u8]) -> Result<Raw> {
+/// Reads a glTF binary: every triangle primitive (triangles, strips and fans) of the default
+/// scene with its nodes' transforms; primitives of points and lines are left out, each kind
+/// named in `notes`. Refused, naming what is wrong: a required extension (this reader
+/// supports none, so Draco or meshopt compression is refused by name), a buffer outside the
+/// file's own binary chunk, and sparse accessors.
+fn read_glb(bytes: &[u8], notes: &mut Vec<String>) -> Result<Raw> {
     let what = "target (glTF binary)";
     let u32_at = |o: usize| -> Option<u32> {
         bytes
@@ -750,6 +871,40 @@ fn read_glb(bytes: &[u8]) -> Result<Raw> {
             .cloned()
             .unwrap_or_default()
     };
+    let required: Vec<&str> = doc
+        .get("extensionsRequired")
+        .and_then(Value::as_array)
+        .map(|a| a.iter().filter_map(Value::as_str).collect())
+        .unwrap_or_default();
+    if !required.is_empty() {
+        return Err(Error::invalid(
+            what,
+            format!(
+                "requires the extension{} {}, which this reader does not support: export the \
+                 mesh without it (without Draco or meshopt compression, with plain accessors)",
+                if required.len() == 1 { "" } else { "s" },
+                required.join(", ")
+            ),
+        ));
+    }
+    for (b, buffer) in arr(&doc, "buffers").iter().enumerate() {
+        if let Some(uri) = buffer.get("uri").and_then(Value::as_str) {
+            let shown: String = uri.chars().take(40).collect();
+            return Err(Error::invalid(
+                what,
+                format!(
+                    "buffer {b} is {} ({shown:?}{}): only the .glb's own binary chunk is read; \
+                     export a single .glb with its data embedded",
+                    if uri.starts_with("data:") {
+                        "a data URI"
+                    } else {
+                        "an external file"
+                    },
+                    if uri.chars().count() > 40 { "..." } else { "" }
+                ),
+            ));
+        }
+    }
     let accessors = arr(&doc, "accessors");
     let views = arr(&doc, "bufferViews");
     let meshes = arr(&doc, "meshes");
@@ -760,6 +915,12 @@ fn read_glb(bytes: &[u8]) -> Result<Raw> {
         let acc = accessors
             .get(a)
             .ok_or_else(|| bad("does not exist".into()))?;
+        if acc.get("sparse").is_some() {
+            return Err(bad(
+                "is sparse, which this reader does not apply: export without sparse accessors"
+                    .into(),
+            ));
+        }
         let count = acc.get("count").and_then(Value::as_u64).unwrap_or(0) as usize;
         let ctype = acc
             .get("componentType")
@@ -821,13 +982,16 @@ fn read_glb(bytes: &[u8]) -> Result<Raw> {
     };
     let mut positions = Vec::new();
     let mut triangles = Vec::new();
+    // Primitives left out, by mode: how many, and the first (mesh, primitive).
+    let mut skipped: std::collections::BTreeMap<u64, (usize, (usize, usize))> = Default::default();
     let mut add_mesh = |m: usize, matrix: &[f64; 16]| -> Result<()> {
         let mesh = meshes
             .get(m)
             .ok_or_else(|| Error::invalid(what, format!("mesh {m} does not exist")))?;
         for (k, prim) in arr(mesh, "primitives").iter().enumerate() {
             let mode = prim.get("mode").and_then(Value::as_u64).unwrap_or(4);
-            if mode != 4 {
+            if !(4..=6).contains(&mode) {
+                skipped.entry(mode).or_insert((0, (m, k))).0 += 1;
                 continue;
             }
             let pos = prim
@@ -853,14 +1017,32 @@ fn read_glb(bytes: &[u8]) -> Result<Raw> {
                     .collect(),
                 None => (0..n).collect(),
             };
-            for t in idx.chunks_exact(3) {
-                if let Some(v) = t.iter().find(|&&v| v >= n) {
-                    return Err(Error::invalid(
-                        format!("{what} mesh {m} primitive {k}"),
-                        format!("index {v} is out of range ({n} vertices)"),
-                    ));
-                }
-                triangles.push([base + t[0], base + t[1], base + t[2]]);
+            if let Some(v) = idx.iter().find(|&&v| v >= n) {
+                return Err(Error::invalid(
+                    format!("{what} mesh {m} primitive {k}"),
+                    format!("index {v} is out of range ({n} vertices)"),
+                ));
+            }
+            let corners = idx.len().saturating_sub(2);
+            match mode {
+                4 => triangles.extend(
+                    idx.chunks_exact(3)
+                        .map(|t| [base + t[0], base + t[1], base + t[2]]),
+                ),
+                // A strip: each triangle from the next index and the two before it, every
+                // second one turned back so that all keep the strip's winding.
+                5 => triangles.extend((0..corners).map(|i| {
+                    let t = if i % 2 == 0 {
+                        [idx[i], idx[i + 1], idx[i + 2]]
+                    } else {
+                        [idx[i + 1], idx[i], idx[i + 2]]
+                    };
+                    t.map(|v| base + v)
+                })),
+                // A fan: each triangle from the first index and two that follow each other.
+                _ => triangles.extend(
+                    (0..corners).map(|i| [idx[0], idx[i + 1], idx[i + 2]].map(|v| base + v)),
+                ),
             }
         }
         Ok(())
@@ -919,6 +1101,20 @@ fn read_glb(bytes: &[u8]) -> Result<Raw> {
                 stack.push((c as usize, m, depth + 1));
             }
         }
+    }
+    for (mode, (count, (m, k))) in skipped {
+        let kind = match mode {
+            0 => "points",
+            1 => "lines",
+            2 => "line loops",
+            3 => "line strips",
+            _ => "an unknown mode",
+        };
+        notes.push(format!(
+            "{count} primitive{} of {kind} (mode {mode}) left out: they hold no surface (the \
+             first: mesh {m} primitive {k})",
+            if count == 1 { "" } else { "s" }
+        ));
     }
     Ok((positions, triangles))
 }
@@ -1033,7 +1229,10 @@ mod tests {
     fn bad_meshes_are_named() {
         let cases: &[(&str, &str)] = &[
             ("v 0 0 0\n", "no triangles"),
-            ("v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n", "degenerate"),
+            (
+                "v 0 0 0\nv 1 0 0\nv 2 0 0\nf 1 2 3\n",
+                "no triangles with a surface",
+            ),
             ("v 0 0 0\nv 1 0 0\nv 0 0 0\nf 1 2 3\n", "coincide"),
             ("v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "not finite"),
             ("v 0 0 0\nv 1 0 0\nf 1 2 3\n", "line 3"),
@@ -1081,6 +1280,160 @@ mod tests {
         out.extend_from_slice(b"BIN\0");
         out.extend_from_slice(&b);
         out
+    }
+
+    /// A GLB of `vertices` (f32 positions, y up) and one primitive of `mode` over `indices`
+    /// (u16), with `extra` JSON members added to the document and to the positions' accessor.
+    fn glb_primitive(
+        vertices: &[[f32; 3]],
+        indices: &[u16],
+        mode: u32,
+        document_extra: &str,
+        accessor_extra: &str,
+    ) -> Vec<u8> {
+        let mut bin = Vec::new();
+        for c in vertices.iter().flatten() {
+            bin.extend_from_slice(&c.to_le_bytes());
+        }
+        let positions = bin.len();
+        for i in indices {
+            bin.extend_from_slice(&i.to_le_bytes());
+        }
+        let doc = format!(
+            r#"{{"asset":{{"version":"2.0"}}{document_extra},"buffers":[{{"byteLength":{}}}],
+            "bufferViews":[{{"buffer":0,"byteOffset":0,"byteLength":{positions}}},
+                           {{"buffer":0,"byteOffset":{positions},"byteLength":{}}}],
+            "accessors":[{{"bufferView":0,"componentType":5126,"count":{},"type":"VEC3"{accessor_extra}}},
+                         {{"bufferView":1,"componentType":5123,"count":{},"type":"SCALAR"}}],
+            "meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}},"indices":1,"mode":{mode}}}]}}]}}"#,
+            bin.len(),
+            2 * indices.len(),
+            vertices.len(),
+            indices.len()
+        );
+        glb(&doc, &bin)
+    }
+
+    #[test]
+    fn strips_and_fans_are_triangles_and_lines_are_not() {
+        // Four corners of a unit square in glTF's x-z plane (y up).
+        let square = [
+            [0.0f32, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 0.0, -1.0],
+            [1.0, 0.0, -1.0],
+        ];
+        let area = |m: &TargetMesh| m.area();
+        // A strip of two triangles over the square, and a fan of two over it (0 1 3 2).
+        for (mode, indices) in [(5, vec![0u16, 1, 2, 3]), (6, vec![0u16, 1, 3, 2])] {
+            let m = TargetMesh::read(
+                glb_primitive(&square, &indices, mode, "", "").as_slice(),
+                MeshFormat::Glb,
+                1.0,
+            )
+            .unwrap();
+            assert_eq!(m.triangles.len(), 2, "mode {mode}");
+            assert!((area(&m) - 1.0).abs() < 1e-12, "mode {mode}: {}", area(&m));
+            // Every triangle keeps the winding of the first: their normals agree.
+            let normal = |t: &[usize; 3]| {
+                let [a, b, c] = t.map(|v| m.positions[v]);
+                cross(sub(b, a), sub(c, a))
+            };
+            let n0 = normal(&m.triangles[0]);
+            assert!(
+                m.triangles.iter().all(|t| dot(normal(t), n0) > 0.0),
+                "mode {mode}"
+            );
+            assert!(m.notes.is_empty());
+        }
+        // Lines hold no surface: a file of lines alone has no triangles.
+        let err = TargetMesh::read(
+            glb_primitive(&square, &[0, 1, 1, 3], 1, "", "").as_slice(),
+            MeshFormat::Glb,
+            1.0,
+        )
+        .unwrap_err()
+        .to_string();
+        assert!(err.contains("no triangles"), "{err}");
+    }
+
+    #[test]
+    fn what_the_reader_does_not_support_is_named() {
+        let tri = [[0.0f32, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, -1.0]];
+        let cases = [
+            (
+                r#","extensionsRequired":["KHR_draco_mesh_compression"],"extensionsUsed":["KHR_draco_mesh_compression"]"#,
+                "",
+                "KHR_draco_mesh_compression",
+            ),
+            ("", r#","sparse":{"count":1}"#, "is sparse"),
+        ];
+        for (document, accessor, needle) in cases {
+            let err = TargetMesh::read(
+                glb_primitive(&tri, &[0, 1, 2], 4, document, accessor).as_slice(),
+                MeshFormat::Glb,
+                1.0,
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(err.contains(needle), "{err}");
+        }
+        // A buffer in another file, or in a data URI.
+        for (uri, needle) in [
+            ("mesh.bin", "an external file"),
+            ("data:application/octet-stream;base64,AAAA", "a data URI"),
+        ] {
+            let json = format!(
+                r#"{{"asset":{{"version":"2.0"}},"buffers":[{{"byteLength":36,"uri":"{uri}"}}],
+                "bufferViews":[{{"buffer":0,"byteLength":36}}],
+                "accessors":[{{"bufferView":0,"componentType":5126,"count":3,"type":"VEC3"}}],
+                "meshes":[{{"primitives":[{{"attributes":{{"POSITION":0}}}}]}}]}}"#
+            );
+            let err = TargetMesh::read(glb(&json, &[]).as_slice(), MeshFormat::Glb, 1.0)
+                .unwrap_err()
+                .to_string();
+            assert!(err.contains(needle) && err.contains("buffer 0"), "{err}");
+        }
+    }
+
+    #[test]
+    fn every_solid_of_an_ascii_stl_is_read_whatever_its_normals() {
+        let facet = |z: f64, normal: &str| {
+            format!(
+                "facet normal {normal}\nouter loop\nvertex 0 0 {z}\nvertex 1 0 {z}\nvertex 0 1 {z}\nendloop\nendfacet\n"
+            )
+        };
+        let text = format!(
+            "solid first\n{}{}endsolid first\nsolid\n{}endsolid\n\n",
+            facet(0.0, "0 0 1"),
+            facet(1.0, "-nan -nan -nan"),
+            facet(2.0, "nan 0 0")
+        );
+        let m = TargetMesh::read(text.as_bytes(), MeshFormat::Stl, 1.0).unwrap();
+        assert_eq!(m.triangles.len(), 3);
+        let (lo, hi) = m.bounds();
+        assert_eq!((lo[2], hi[2]), (0.0, 2.0));
+        // Text after the last solid that is no solid is refused, naming which.
+        let junk = format!("{text}this is not a solid\n");
+        let err = TargetMesh::read(junk.as_bytes(), MeshFormat::Stl, 1.0)
+            .unwrap_err()
+            .to_string();
+        assert!(err.contains("solid 3 of 3"), "{err}");
+    }
+
+    #[test]
+    fn triangles_with_no_surface_are_dropped_and_said() {
+        let text = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nv 2 0 0\n\
+                    f 1 2 3\nf 2 4 3\nf 3 2 1\nf 1 2 5\nf 1 1 2\n";
+        let m = TargetMesh::read(text.as_bytes(), MeshFormat::Obj, 1.0).unwrap();
+        assert_eq!(m.triangles.len(), 2);
+        let notes = m.notes.join("\n");
+        assert!(notes.contains("1 triangle repeating"), "{notes}");
+        assert!(notes.contains("1 triangle of an area below"), "{notes}");
+        assert!(
+            notes.contains("1 triangle two of whose corners coincide"),
+            "{notes}"
+        );
     }
 
     #[test]

@@ -51,6 +51,23 @@ pub fn run(args: &InverseArgs) -> Result<()> {
         File::open(&args.target).with_context(|| format!("cannot open target file {name}"))?;
     let target = TargetMesh::read(BufReader::new(file), format, args.scale)
         .with_context(|| format!("target file {name}"))?;
+    // What was read, so that a part left out or a file in other units shows at once.
+    let (lo, hi) = target.bounds();
+    eprintln!(
+        "read {name}: {} triangles, {} vertices, {:.3} x {:.3} x {:.3} m (x {:.3} to {:.3}, y \
+         {:.3} to {:.3}, z {:.3} to {:.3})",
+        target.triangles.len(),
+        target.positions.len(),
+        hi[0] - lo[0],
+        hi[1] - lo[1],
+        hi[2] - lo[2],
+        lo[0],
+        hi[0],
+        lo[1],
+        hi[1],
+        lo[2],
+        hi[2]
+    );
     let result = inverse(&scene, &target, &InverseOptions::default())
         .with_context(|| format!("inverse of {} onto {name}", args.scene.display()))?;
     let r = &result.report;
