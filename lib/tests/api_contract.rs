@@ -24,6 +24,12 @@ fn no_panic<T>(f: impl FnOnce() -> T) -> T {
     }
 }
 
+/// Asserts that `r` is an error whose message holds `needle`.
+fn refused<T: std::fmt::Debug>(r: Result<T>, needle: &str) {
+    let e = r.expect_err("refused").to_string();
+    assert!(e.contains(needle), "{e:?} lacks {needle:?}");
+}
+
 fn wall_frame() -> Frame {
     Frame::new(
         0.0,
@@ -58,7 +64,7 @@ fn max_coord(g: &Geometry) -> f64 {
 fn snapshot_before_the_epoch_is_an_error_not_a_panic() {
     let g = Geometry::of_shape(vec![[0.0; 3]], vec![]);
     let r = no_panic(|| export::Snapshot::new("a", UNIX_EPOCH - Duration::from_secs(1), g));
-    assert!(r.is_err());
+    refused(r, "between 1970 and the end of 9999");
 }
 
 #[test]
@@ -67,71 +73,73 @@ fn snapshot_after_year_9999_is_an_error_not_a_panic() {
     let r = no_panic(|| {
         export::Snapshot::new("a", UNIX_EPOCH + Duration::from_secs(400_000_000_000), g)
     });
-    assert!(r.is_err());
+    refused(r, "between 1970 and the end of 9999");
 }
 
 // ---- Scene's public fields bypass its validation ---------------------------------------
 
 #[test]
-fn an_anchor_pushed_onto_scene_anchors_is_honoured_or_refused() {
+fn an_anchor_pushed_onto_scene_anchors_is_refused() {
     // `Scene::anchors` is pub and documented "sorted"; `is_anchor` binary-searches it.
     let mut s = wall();
     assert!(!s.is_anchor(2));
     s.anchors.push(2); // a free vertex of the bottom row, appended: the list is unsorted
-    let g = reconstruct(&s, &wall_frame(), &Options::default());
-    match g {
-        Err(_) => {} // refusing an unsorted anchor list would be fine
-        Ok(g) => {
-            let moved = (0..3)
-                .map(|k| (g.vertices[2][k] - s.vertices[2][k]).abs())
-                .fold(0.0, f64::max);
-            assert!(
-                moved < 1e-9,
-                "anchor 2 (pushed onto scene.anchors) moved {moved} m, silently free"
-            );
-        }
-    }
+    refused(
+        reconstruct(&s, &wall_frame(), &Options::default()),
+        "not sorted",
+    );
 }
 
 #[test]
-fn reversed_scene_anchors_do_not_give_a_converged_form_11000_km_away() {
+fn reversed_scene_anchors_are_refused() {
     let mut s = wall();
     s.anchors.reverse();
-    if let Ok(g) = reconstruct(&s, &wall_frame(), &Options::default()) {
-        assert!(
-            !(g.converged && max_coord(&g) > scene::MAX_COORDINATE),
-            "converged = true with coordinates up to {:e} m",
-            max_coord(&g)
-        );
-    }
+    refused(
+        reconstruct(&s, &wall_frame(), &Options::default()),
+        "not sorted",
+    );
+    // The same scene's other uses are refused alike, not answered for another scene.
+    refused(buildable::mesh_problems(&s), "not sorted");
+    refused(
+        Reconstructor::new(s.clone()).restore(&Reconstructor::new(wall()).checkpoint()),
+        "not sorted",
+    );
 }
 
 #[test]
 fn a_scene_vertex_popped_after_validation_is_an_error_not_a_panic() {
     let mut s = wall();
     s.vertices.pop();
-    let _ = no_panic(|| reconstruct(&s, &wall_frame(), &Options::default()));
+    let r = no_panic(|| reconstruct(&s, &wall_frame(), &Options::default()));
+    refused(r, "41 vertices");
+    refused(no_panic(|| buildable::mesh_problems(&s)), "41 vertices");
+    let target =
+        inverse::target_from_geometry(&wall(), &measure::displaced(&wall(), |_| 0.05).unwrap(), 4)
+            .unwrap();
+    refused(
+        no_panic(|| inverse::inverse(&s, &target, &inverse::InverseOptions::default())),
+        "41 vertices",
+    );
 }
 
 #[test]
 fn a_nan_scene_vertex_set_after_validation_does_not_leave_the_solver() {
     let mut s = wall();
     s.vertices[3] = [f64::NAN; 3];
-    if let Ok(g) = reconstruct(&s, &wall_frame(), &Options::default()) {
-        assert!(
-            all_finite(&g),
-            "NaN left the solver (the fallback is the NaN start geometry)"
-        );
-    }
+    refused(
+        reconstruct(&s, &wall_frame(), &Options::default()),
+        "scene vertex 3: coordinate NaN is not a finite number",
+    );
 }
 
 #[test]
 fn a_zero_band_spacing_set_after_validation_does_not_leave_nan() {
     let mut s = wall();
     s.module.band_spacing = 0.0;
-    if let Ok(g) = reconstruct(&s, &wall_frame(), &Options::default()) {
-        assert!(all_finite(&g), "NaN left the solver");
-    }
+    refused(
+        reconstruct(&s, &wall_frame(), &Options::default()),
+        "band_spacing",
+    );
 }
 
 // ---- Reconstructor::warm_start_from takes any numbers -------------------------------------
@@ -189,6 +197,14 @@ fn tolerances_no_solve_can_use_are_refused() {
         assert!(e.contains("tolerance"), "{tolerance}: {e}");
         assert!(e.len() < 300, "{e}");
     }
+    // The bounds themselves are tolerances a solve can use.
+    for tolerance in [reconstruct::MIN_TOLERANCE, reconstruct::MAX_TOLERANCE] {
+        let options = Options {
+            tolerance,
+            ..Options::default()
+        };
+        reconstruct(&wall(), &wall_frame(), &options).unwrap();
+    }
 }
 
 // ---- Writers that write non-finite numbers as JSON null ----------------------------------
@@ -197,12 +213,8 @@ fn tolerances_no_solve_can_use_are_refused() {
 fn frame_write_refuses_nan() {
     let f = Frame::new(0.0, vec![Some(Reading::Length { length: f64::NAN })]);
     let mut out = Vec::new();
-    let w = f.write(&mut out);
-    assert!(
-        w.is_err(),
-        "wrote {} (unreadable by Frame::read)",
-        String::from_utf8_lossy(&out)
-    );
+    refused(f.write(&mut out), "frame edge 0: value NaN is not finite");
+    assert!(out.is_empty(), "wrote {}", String::from_utf8_lossy(&out));
 }
 
 #[test]
@@ -228,12 +240,8 @@ fn geometry_write_refuses_a_nan_softest_mode() {
         converged: true,
     });
     let mut out = Vec::new();
-    let w = g.write(&mut out);
-    assert!(
-        w.is_err() || Geometry::read(out.as_slice()).is_ok(),
-        "Geometry::write wrote a document Geometry::read refuses: {}",
-        String::from_utf8_lossy(&out)
-    );
+    refused(g.write(&mut out), "geometry softest mode");
+    assert!(out.is_empty(), "wrote {}", String::from_utf8_lossy(&out));
 }
 
 // ---- measure::displaced returns non-finite geometry --------------------------------------
@@ -241,14 +249,12 @@ fn geometry_write_refuses_a_nan_softest_mode() {
 #[test]
 fn displaced_refuses_a_nan_offset() {
     let s = Grid::new(3, 3, 0.3, Sides::WALL).build().unwrap();
-    let r = measure::displaced(&s, |_| f64::NAN);
-    assert!(
-        r.as_ref()
-            .map(|g| !all_finite(g))
-            .map(|bad| !bad)
-            .unwrap_or(true),
-        "Ok with NaN coordinates"
+    refused(
+        measure::displaced(&s, |_| f64::NAN),
+        "coordinate NaN is not a finite number",
     );
+    refused(measure::displaced(&s, |_| 1e300), "coordinate 1e300");
+    assert!(all_finite(&measure::displaced(&s, |_| 0.1).unwrap()));
 }
 
 // ---- Panics in plain-data public functions ---------------------------------------------
@@ -342,8 +348,8 @@ fn refine_to_a_knot_outside_the_range_does_not_return_ok_with_an_invalid_curve()
 #[test]
 fn natural_spline_eval_at_nan_is_clamped_as_documented() {
     let s = NaturalSpline::fit(&[[0.0; 3], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0]], "m").unwrap();
-    let p = s.eval(f64::NAN);
-    assert!(p.iter().all(|c| c.is_finite()), "eval(NaN) = {p:?}");
+    assert_eq!(s.eval(f64::NAN), s.eval(0.0));
+    assert_eq!(s.derivative(f64::NAN), s.derivative(0.0));
 }
 
 // ---- Unbounded work --------------------------------------------------------------------
@@ -420,4 +426,29 @@ fn a_changed_scene_is_refused_where_it_is_used_and_written() {
     let mut s = wall();
     s.vertices[20][2] += 0.05;
     s.validate().unwrap();
+}
+
+#[test]
+fn knot_insertion_keeps_a_clamped_curve() {
+    let mut c = NaturalSpline::fit(&[[0.0; 3], [1.0, 0.0, 0.0], [1.0, 1.0, 0.0]], "m")
+        .unwrap()
+        .to_bspline();
+    let before = c.clone();
+    // At an end the knot is already degree + 1 times: no more.
+    let end = *c.knots.last().unwrap();
+    refused(c.insert_knot(end), "repeated");
+    // Inside, up to the degree.
+    let inner = 0.5 * (c.knots[0] + end);
+    let times = c.knots.iter().filter(|&&k| k == inner).count();
+    for _ in times..c.degree {
+        c.insert_knot(inner).unwrap();
+    }
+    refused(c.insert_knot(inner), "repeated");
+    refused(c.insert_knot(f64::NAN), "not a number within");
+    c.validate("curve").unwrap();
+    for t in [0.0, 0.3, 0.5, 0.8, 1.0] {
+        let u = c.knots[0] + t * (end - c.knots[0]);
+        let (a, b) = (c.eval(u), before.eval(u));
+        assert!((0..3).all(|k| (a[k] - b[k]).abs() < 1e-12), "{a:?} {b:?}");
+    }
 }
