@@ -572,3 +572,38 @@ fn a_target_in_other_units_or_off_the_frame_is_warned_of() {
         inv.report.warnings
     );
 }
+
+#[test]
+fn a_target_that_does_not_cover_the_mesh_is_warned_of() {
+    let scene = wall();
+    let f = wall_bulge(0.1);
+    let full = height_field(&f, [-0.3, 1.8], [-0.3, 2.1], 0.05);
+    let warned = |t: &TargetMesh| {
+        inverse(&scene, t, &InverseOptions::default())
+            .unwrap()
+            .report
+            .warnings
+            .into_iter()
+            .find(|w| w.contains("beyond the target's edge"))
+    };
+    assert_eq!(warned(&full), None);
+    // A hole of 70 cm across in the middle, where the wall's free vertices are: more than the
+    // fit can draw them to its rim.
+    let centre = [0.75, 0.9];
+    let hole = TargetMesh::new(
+        full.positions.clone(),
+        full.triangles
+            .iter()
+            .copied()
+            .filter(|t| {
+                t.iter().any(|&v| {
+                    let p = full.positions[v];
+                    (p[0] - centre[0]).abs() > 0.35 || (p[1] - centre[1]).abs() > 0.35
+                })
+            })
+            .collect(),
+    )
+    .unwrap();
+    let w = warned(&hole).expect("the hole is warned of");
+    assert!(w.contains("free vertices"), "{w}");
+}

@@ -362,6 +362,13 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
                 .into(),
         );
     }
+    warnings.extend(uncovered_warning(
+        scene,
+        target,
+        &bvh,
+        &geometry,
+        options.anchor_tolerance,
+    ));
     // A prediction no built mesh can take (the model has no contact) is said to be one.
     warnings.extend(
         crate::overlap::overlaps_with_members(
@@ -485,6 +492,67 @@ fn placement_warnings(
         ));
     }
     out
+}
+
+/// The free vertices of `geometry` whose closest point on the target lies on its open
+/// boundary (its outer edge or a hole's rim) more than `tolerance` away: where the target
+/// does not cover the mesh, the fit draws them to the rim, and the warning says so.
+fn uncovered_warning(
+    scene: &Scene,
+    target: &TargetMesh,
+    bvh: &Bvh,
+    geometry: &Geometry,
+    tolerance: f64,
+) -> Option<String> {
+    let mut uses: std::collections::HashMap<(usize, usize), usize> = Default::default();
+    for t in &target.triangles {
+        for k in 0..3 {
+            let (a, b) = (t[k], t[(k + 1) % 3]);
+            *uses.entry((a.min(b), a.max(b))).or_default() += 1;
+        }
+    }
+    let on_rim = |c: &Closest| {
+        let t = target.triangles[c.triangle];
+        (0..3).any(|k| {
+            let (a, b) = (t[k], t[(k + 1) % 3]);
+            uses.get(&(a.min(b), a.max(b))) == Some(&1)
+                && segment_distance(c.point, target.positions[a], target.positions[b]) < 1e-9
+        })
+    };
+    let (mut count, mut farthest) = (0usize, (0.0f64, 0usize));
+    for (v, &x) in geometry.vertices.iter().enumerate() {
+        if scene.is_anchor(v) {
+            continue;
+        }
+        let c = bvh.closest(x);
+        if c.distance > tolerance && on_rim(&c) {
+            count += 1;
+            if c.distance > farthest.0 {
+                farthest = (c.distance, v);
+            }
+        }
+    }
+    (count > 0).then(|| {
+        format!(
+            "{count} free vertices lie beyond the target's edge or over a hole in it (the \
+             farthest, vertex {}, {:.0} mm from its rim): the target does not cover the mesh \
+             there, and the fit draws them towards the rim",
+            farthest.1,
+            farthest.0 * 1e3
+        )
+    })
+}
+
+/// Distance from `p` to the segment from `a` to `b`.
+fn segment_distance(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
+    let ab = sub(b, a);
+    let len2 = target::dot(ab, ab);
+    let t = if len2 > 0.0 {
+        (target::dot(sub(p, a), ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    norm(sub(p, [0, 1, 2].map(|k| a[k] + t * ab[k])))
 }
 
 /// Beyond this ratio of sizes (either way), a target is taken to be in other units than its
