@@ -84,7 +84,7 @@ impl TargetMesh {
         let (positions, triangles) = match format {
             MeshFormat::Obj => read_obj(&bytes)?,
             MeshFormat::Stl => read_stl(&bytes)?,
-            MeshFormat::Ply => read_ply(&bytes)?,
+            MeshFormat::Ply => read_ply(&bytes, &mut notes)?,
             MeshFormat::Glb => read_glb(&bytes, &mut notes)?,
         };
         if !(scale.is_finite() && scale > 0.0) {
@@ -576,6 +576,33 @@ impl PlyType {
         })
     }
 
+    /// The least and greatest value of an integer type (`None` for the float types).
+    fn integer_range(self) -> Option<(f64, f64)> {
+        Some(match self {
+            PlyType::I8 => (i8::MIN as f64, i8::MAX as f64),
+            PlyType::U8 => (0.0, u8::MAX as f64),
+            PlyType::I16 => (i16::MIN as f64, i16::MAX as f64),
+            PlyType::U16 => (0.0, u16::MAX as f64),
+            PlyType::I32 => (i32::MIN as f64, i32::MAX as f64),
+            PlyType::U32 => (0.0, u32::MAX as f64),
+            PlyType::F32 | PlyType::F64 => return None,
+        })
+    }
+
+    /// The type's name as a header writes it.
+    fn name(self) -> &'static str {
+        match self {
+            PlyType::I8 => "char",
+            PlyType::U8 => "uchar",
+            PlyType::I16 => "short",
+            PlyType::U16 => "ushort",
+            PlyType::I32 => "int",
+            PlyType::U32 => "uint",
+            PlyType::F32 => "float",
+            PlyType::F64 => "double",
+        }
+    }
+
     fn size(self) -> usize {
         match self {
             PlyType::I8 | PlyType::U8 => 1,
@@ -624,7 +651,7 @@ struct PlyElement {
     properties: Vec<PlyProperty>,
 }
 
-fn read_ply(bytes: &[u8]) -> Result<Raw> {
+fn read_ply(bytes: &[u8], notes: &mut Vec<String>) -> Result<Raw> {
     let what = "target (PLY)";
     // A byte-order mark before the header's first line (the header is text in every PLY).
     let bytes = crate::text::strip_bom(bytes);
@@ -727,9 +754,19 @@ fn read_ply(bytes: &[u8]) -> Result<Raw> {
         match (&mut ascii_tokens, little) {
             (Some(tokens), _) => {
                 let s = tokens.next().ok_or_else(short)?;
-                s.parse::<f64>().map_err(|_| {
+                let v = s.parse::<f64>().map_err(|_| {
                     Error::invalid(format!("{what} {el} {i}"), format!("{s:?} is not a number"))
-                })
+                })?;
+                // Text holds any number; the header's type says which are meant.
+                if let Some((lo, hi)) = t.integer_range()
+                    && !(v.fract() == 0.0 && (lo..=hi).contains(&v))
+                {
+                    return Err(Error::invalid(
+                        format!("{what} {el} {i}"),
+                        format!("{s:?} is not a value of its type, {}", t.name()),
+                    ));
+                }
+                Ok(v)
             }
             (None, Some(le)) => {
                 let n = t.size();
@@ -817,6 +854,24 @@ fn read_ply(bytes: &[u8]) -> Result<Raw> {
                 positions.push(p);
             }
         }
+    }
+    // Data beyond what the header declares is a header that undercounts (a writer that
+    // appended items without updating it): said, not read.
+    let beyond = match &mut ascii_tokens {
+        Some(tokens) => tokens.count(),
+        None => bytes.len().saturating_sub(at),
+    };
+    if beyond > 0 {
+        notes.push(format!(
+            "{beyond} {} after the elements the header declares were left unread (does its \
+             header count every vertex and face?)",
+            match (little, beyond) {
+                (None, 1) => "value",
+                (None, _) => "values",
+                (Some(_), 1) => "byte",
+                (Some(_), _) => "bytes",
+            }
+        ));
     }
     Ok((positions, triangles))
 }
@@ -1419,6 +1474,45 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(err.contains("solid 3 of 3"), "{err}");
+    }
+
+    #[test]
+    fn ply_values_are_held_to_their_types_and_undeclared_data_is_said() {
+        let header = |faces: usize| {
+            format!(
+                "ply\nformat ascii 1.0\nelement vertex 4\nproperty float x\nproperty float y\n\
+                 property float z\nelement face {faces}\nproperty list uchar int vertex_indices\n\
+                 end_header\n0 0 0\n1 0 0\n0 1 0\n1 1 0\n"
+            )
+        };
+        let ok = format!("{}3 0 1 2\n", header(1));
+        let m = TargetMesh::read(ok.as_bytes(), MeshFormat::Ply, 1.0).unwrap();
+        assert!(m.notes.is_empty(), "{:?}", m.notes);
+        for (body, needle) in [
+            ("259 0 1 2\n", "uchar"),
+            ("3 0 1.5 2\n", "int"),
+            ("3 0 1 -2\n", "negative"),
+        ] {
+            let err = TargetMesh::read(
+                format!("{}{body}", header(1)).as_bytes(),
+                MeshFormat::Ply,
+                1.0,
+            )
+            .unwrap_err()
+            .to_string();
+            assert!(err.contains(needle), "{body:?}: {err}");
+        }
+        // A second face the header does not count: read without it, and said.
+        let more = format!("{}3 0 1 2\n3 1 3 2\n", header(1));
+        let m = TargetMesh::read(more.as_bytes(), MeshFormat::Ply, 1.0).unwrap();
+        assert_eq!(m.triangles.len(), 1);
+        assert!(
+            m.notes
+                .iter()
+                .any(|n| n.starts_with("4 values after the elements")),
+            "{:?}",
+            m.notes
+        );
     }
 
     #[test]
