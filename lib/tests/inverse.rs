@@ -607,3 +607,28 @@ fn a_target_that_does_not_cover_the_mesh_is_warned_of() {
     let w = warned(&hole).expect("the hole is warned of");
     assert!(w.contains("free vertices"), "{w}");
 }
+
+#[test]
+fn a_target_meeting_the_frame_at_a_slope_is_warned_of() {
+    let scene = wall();
+    let slope = |t: &TargetMesh| {
+        inverse(&scene, t, &InverseOptions::default())
+            .unwrap()
+            .report
+            .warnings
+            .into_iter()
+            .find(|w| w.contains("anchored cylinder's plane"))
+    };
+    // Flat where it meets the frame: nothing to say.
+    let flat_at_frame = height_field(&wall_bulge(0.15), [-0.3, 1.8], [-0.3, 2.1], 0.05);
+    assert_eq!(slope(&flat_at_frame), None);
+    // Rising from the side frames at up to 26 degrees (0.3 pi / 1.5 = 0.63).
+    let (w, h) = (1.5, 1.8);
+    let sloped =
+        move |x: f64, y: f64| 0.3 * (PI * x / w).sin() * (PI * (h - y) / (2.0 * h)).sin().powi(2);
+    let w = slope(&height_field(&sloped, [-0.3, 1.8], [-0.3, 2.1], 0.05)).expect("warned");
+    assert!(
+        w.starts_with("at ") && w.contains("of the 18 anchors"),
+        "{w}"
+    );
+}

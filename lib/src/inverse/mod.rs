@@ -200,6 +200,7 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
         .map(|n| format!("target: {n}"))
         .collect();
     warnings.extend(placement_warnings(scene, target, &anchors_off));
+    warnings.extend(anchor_slope_warning(scene, &bvh, options.anchor_tolerance));
     let mut timing = Timing::default();
     let fit_closest = Arc::new(Mutex::new(PhaseTiming::default()));
     let mut current = displaced(scene, |_| 0.0)?;
@@ -554,6 +555,49 @@ fn segment_distance(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
     };
     norm(sub(p, [0, 1, 2].map(|k| a[k] + t * ab[k])))
 }
+
+/// Anchors on the target whose surface there turns from the anchored cylinder's plane by
+/// more than [`ANCHOR_SLOPE`]: the frame holds each anchored cylinder as the scene has it, so
+/// the mesh leaves the frame in the scene's plane and cannot follow a target that meets the
+/// frame at a slope; the fit departs from the target near such anchors, and the warning says
+/// why.
+fn anchor_slope_warning(scene: &Scene, bvh: &Bvh, tolerance: f64) -> Option<String> {
+    let topo = scene.topology();
+    let mut count = 0usize;
+    let mut worst = (0.0f64, 0usize);
+    for &a in &scene.anchors {
+        let Some(n) = topo.vertex_normal(a, &scene.vertices) else {
+            continue;
+        };
+        let c = bvh.closest(scene.vertices[a]);
+        if c.distance > tolerance {
+            continue;
+        }
+        let angle = target::dot(n, c.normal).abs().min(1.0).acos();
+        if angle > ANCHOR_SLOPE {
+            count += 1;
+            if angle > worst.0 {
+                worst = (angle, a);
+            }
+        }
+    }
+    (count > 0).then(|| {
+        format!(
+            "at {count} of the {} anchors the target turns more than {:.0} deg from the anchored \
+             cylinder's plane (vertex {}: {:.0} deg): the frame holds the cylinders as the scene \
+             has them, so near them the mesh cannot follow the target (give it the frame's \
+             slope there, or turn the scene's anchors)",
+            scene.anchors.len(),
+            ANCHOR_SLOPE.to_degrees(),
+            worst.1,
+            worst.0.to_degrees()
+        )
+    })
+}
+
+/// How far a target may turn from an anchored cylinder's plane before [`anchor_slope_warning`]
+/// says so, radians (10 degrees).
+const ANCHOR_SLOPE: f64 = 10.0 * std::f64::consts::PI / 180.0;
 
 /// Beyond this ratio of sizes (either way), a target is taken to be in other units than its
 /// scene (a millimetre file is 1000 times, an inch file 39 times).
