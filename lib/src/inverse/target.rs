@@ -502,7 +502,7 @@ fn read_obj(bytes: &[u8]) -> Result<Raw> {
         let mut words = line.split_whitespace();
         match words.next() {
             Some("v") => {
-                let mut p = [0.0; 3];
+                let mut p = [0.0f64; 3];
                 for c in &mut p {
                     let w = words
                         .next()
@@ -510,6 +510,11 @@ fn read_obj(bytes: &[u8]) -> Result<Raw> {
                     *c = w
                         .parse()
                         .map_err(|_| Error::invalid(what(), format!("{w:?} is not a number")))?;
+                    // Named here, where the line is known (the mesh's own check names only
+                    // the vertex).
+                    if !c.is_finite() {
+                        return Err(Error::invalid(what(), format!("{w:?} is not finite")));
+                    }
                 }
                 positions.push(p);
             }
@@ -1289,7 +1294,7 @@ mod tests {
                 "no triangles with a surface",
             ),
             ("v 0 0 0\nv 1 0 0\nv 0 0 0\nf 1 2 3\n", "coincide"),
-            ("v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "not finite"),
+            ("v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "line 1: \"nan\" is not finite"),
             ("v 0 0 0\nv 1 0 0\nf 1 2 3\n", "line 3"),
             ("v 0 0 x\n", "line 1"),
             (
