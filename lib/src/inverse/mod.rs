@@ -596,8 +596,8 @@ fn anchor_slope_warning(scene: &Scene, bvh: &Bvh, tolerance: f64) -> Option<Stri
 }
 
 /// How far a target may turn from an anchored cylinder's plane before [`anchor_slope_warning`]
-/// says so, radians (10 degrees).
-const ANCHOR_SLOPE: f64 = 10.0 * std::f64::consts::PI / 180.0;
+/// says so, radians (5 degrees).
+const ANCHOR_SLOPE: f64 = 5.0 * std::f64::consts::PI / 180.0;
 
 /// Beyond this ratio of sizes (either way), a target is taken to be in other units than its
 /// scene (a millimetre file is 1000 times, an inch file 39 times).
