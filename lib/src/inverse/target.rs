@@ -1294,7 +1294,10 @@ mod tests {
                 "no triangles with a surface",
             ),
             ("v 0 0 0\nv 1 0 0\nv 0 0 0\nf 1 2 3\n", "coincide"),
-            ("v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n", "line 1: \"nan\" is not finite"),
+            (
+                "v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n",
+                "line 1: \"nan\" is not finite",
+            ),
             ("v 0 0 0\nv 1 0 0\nf 1 2 3\n", "line 3"),
             ("v 0 0 x\n", "line 1"),
             (
