@@ -133,9 +133,9 @@ impl Overlaps {
     }
 }
 
-type V3 = Vector3<f64>;
+pub(crate) type V3 = Vector3<f64>;
 
-fn v3(a: [f64; 3]) -> V3 {
+pub(crate) fn v3(a: [f64; 3]) -> V3 {
     V3::new(a[0], a[1], a[2])
 }
 
@@ -342,7 +342,7 @@ fn polyline_distance(a: &[V3], b: &[V3], reach: f64) -> Option<f64> {
 
 /// The least distance between segments `p0 p1` and `q0 q1` (either may be a point), after
 /// Ericson, *Real-Time Collision Detection*, 5.1.9.
-fn segment_distance(p0: V3, p1: V3, q0: V3, q1: V3) -> f64 {
+pub(crate) fn segment_distance(p0: V3, p1: V3, q0: V3, q1: V3) -> f64 {
     let (d1, d2, r) = (p1 - p0, q1 - q0, p0 - q0);
     let (a, e, f) = (d1.dot(&d1), d2.dot(&d2), d2.dot(&r));
     let (s, t) = if a <= f64::EPSILON * f64::EPSILON && e <= f64::EPSILON * f64::EPSILON {

@@ -512,12 +512,14 @@ fn uncovered_warning(
             *uses.entry((a.min(b), a.max(b))).or_default() += 1;
         }
     }
+    use crate::overlap::{segment_distance, v3};
     let on_rim = |c: &Closest| {
         let t = target.triangles[c.triangle];
+        let p = v3(c.point);
         (0..3).any(|k| {
             let (a, b) = (t[k], t[(k + 1) % 3]);
             uses.get(&(a.min(b), a.max(b))) == Some(&1)
-                && segment_distance(c.point, target.positions[a], target.positions[b]) < 1e-9
+                && segment_distance(p, p, v3(target.positions[a]), v3(target.positions[b])) < 1e-9
         })
     };
     let (mut count, mut farthest) = (0usize, (0.0f64, 0usize));
@@ -542,18 +544,6 @@ fn uncovered_warning(
             farthest.0 * 1e3
         )
     })
-}
-
-/// Distance from `p` to the segment from `a` to `b`.
-fn segment_distance(p: [f64; 3], a: [f64; 3], b: [f64; 3]) -> f64 {
-    let ab = sub(b, a);
-    let len2 = target::dot(ab, ab);
-    let t = if len2 > 0.0 {
-        (target::dot(sub(p, a), ab) / len2).clamp(0.0, 1.0)
-    } else {
-        0.0
-    };
-    norm(sub(p, [0, 1, 2].map(|k| a[k] + t * ab[k])))
 }
 
 /// Anchors on the target whose surface there turns from the anchored cylinder's plane by
