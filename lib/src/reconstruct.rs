@@ -203,8 +203,9 @@ impl Options {
     }
 
     /// Refuses options no solve can run with: a tolerance outside [`MIN_TOLERANCE`] to
-    /// [`MAX_TOLERANCE`] (or not a number), a budget of no iterations, a gravity that is not finite or has a negative mass.
-    /// [`Reconstructor::solve`] checks its options with it before anything else.
+    /// [`MAX_TOLERANCE`] (or not a number), a budget of no iterations, a gravity that is not
+    /// finite or has a negative mass. [`Reconstructor::solve`] checks its options with it
+    /// before anything else.
     pub fn check(&self) -> Result<()> {
         if !(MIN_TOLERANCE..=MAX_TOLERANCE).contains(&self.tolerance) {
             return Err(crate::Error::invalid(

@@ -159,8 +159,15 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
     let p = &scene.module;
     let mut anchors_off = Vec::new();
     let mut nearest: Option<(f64, usize)> = None;
-    for &a in &scene.anchors {
-        let d = bvh.closest(scene.vertices[a]).distance;
+    // Each anchor's closest point on the target, in `scene.anchors` order: its distance here,
+    // the target's turn at it in `anchor_slope_warning`.
+    let anchor_closest: Vec<Closest> = scene
+        .anchors
+        .iter()
+        .map(|&a| bvh.closest(scene.vertices[a]))
+        .collect();
+    for (&a, c) in scene.anchors.iter().zip(&anchor_closest) {
+        let d = c.distance;
         if nearest.is_none_or(|(best, _)| d < best) {
             nearest = Some((d, a));
         }
@@ -200,7 +207,11 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
         .map(|n| format!("target: {n}"))
         .collect();
     warnings.extend(placement_warnings(scene, target, &anchors_off));
-    warnings.extend(anchor_slope_warning(scene, &bvh, options.anchor_tolerance));
+    warnings.extend(anchor_slope_warning(
+        scene,
+        &anchor_closest,
+        options.anchor_tolerance,
+    ));
     let mut timing = Timing::default();
     let fit_closest = Arc::new(Mutex::new(PhaseTiming::default()));
     let mut current = displaced(scene, |_| 0.0)?;
@@ -546,20 +557,23 @@ fn uncovered_warning(
     })
 }
 
-/// Anchors on the target whose surface there turns from the anchored cylinder's plane by
-/// more than [`ANCHOR_SLOPE`]: the frame holds each anchored cylinder as the scene has it, so
-/// the mesh leaves the frame in the scene's plane and cannot follow a target that meets the
-/// frame at a slope; the fit departs from the target near such anchors, and the warning says
-/// why.
-fn anchor_slope_warning(scene: &Scene, bvh: &Bvh, tolerance: f64) -> Option<String> {
+/// Anchors on the target (their closest points `anchor_closest`, in `scene.anchors` order)
+/// whose surface there turns from the anchored cylinder's plane by more than
+/// [`ANCHOR_SLOPE`]: the frame holds each anchored cylinder as the scene has it, so the mesh
+/// leaves the frame in the scene's plane and cannot follow a target that meets the frame at a
+/// slope; the fit departs from the target near such anchors, and the warning says why.
+fn anchor_slope_warning(
+    scene: &Scene,
+    anchor_closest: &[Closest],
+    tolerance: f64,
+) -> Option<String> {
     let topo = scene.topology();
     let mut count = 0usize;
     let mut worst = (0.0f64, 0usize);
-    for &a in &scene.anchors {
+    for (&a, c) in scene.anchors.iter().zip(anchor_closest) {
         let Some(n) = topo.vertex_normal(a, &scene.vertices) else {
             continue;
         };
-        let c = bvh.closest(scene.vertices[a]);
         if c.distance > tolerance {
             continue;
         }
