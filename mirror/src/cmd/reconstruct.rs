@@ -83,19 +83,6 @@ impl From<FramesArg> for Frames {
 
 /// Runs the subcommand: prints a one-line summary to stderr, writes the geometry.
 pub fn run(args: &ReconstructArgs) -> Result<()> {
-    let (lo, hi) = (
-        meshtwin::reconstruct::MIN_TOLERANCE,
-        meshtwin::reconstruct::MAX_TOLERANCE,
-    );
-    if !(lo..=hi).contains(&args.tolerance) {
-        anyhow::bail!(
-            "--tolerance must be {lo:e} to {hi} metres, got {:e}",
-            args.tolerance
-        );
-    }
-    check_not_inputs(&[&args.out], &[&args.scene, &args.frame])?;
-    let scene = read_scene(&args.scene)?;
-    let frame = read_frame(&args.frame, &scene)?;
     let solver = match args.solver {
         SolverArg::Dr => Solver::Dr,
         SolverArg::Fast => Solver::Fast,
@@ -111,6 +98,11 @@ pub fn run(args: &ReconstructArgs) -> Result<()> {
     };
     options.frames = args.frames.into();
     options.softest_mode = args.softest_mode;
+    // The library's own check (the tolerance's bounds, the budget), before any file is read.
+    options.check().context("--tolerance or --max-iterations")?;
+    check_not_inputs(&[&args.out], &[&args.scene, &args.frame])?;
+    let scene = read_scene(&args.scene)?;
+    let frame = read_frame(&args.frame, &scene)?;
     let geometry = reconstruct(&scene, &frame, &options)
         .with_context(|| format!("reconstructing {}", args.frame.display()))?;
     write_atomic(&args.out, |w| {
