@@ -12,9 +12,11 @@ use crate::error::{Error, Result};
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ModuleParams {
-    /// Radius of the rigid vertex cylinders (p0 to p1), metres. Default 0.03.
+    /// Radius of the rigid vertex cylinders (p0 to p1), metres: 0 (members pinned at the
+    /// vertex centres) or at least [`MIN_VERTEX_RADIUS`]. Default 0.03.
     pub vertex_radius: f64,
-    /// Length of the rigid guide (p2 to p3), metres. Default 0.10.
+    /// Length of the rigid guide (p2 to p3), metres: 0 (no guide) or at least
+    /// [`MIN_GUIDE_LENGTH`]. Default 0.10.
     pub guide_length: f64,
     /// Spacing of the outer and inner bands, metres, at least [`MIN_BAND_SPACING`]. Default
     /// 0.05.
@@ -68,6 +70,21 @@ impl Default for ModuleParams {
 /// more than a radian, and the solve of a frame's turnings diverges (at 1e-9 m a wall's
 /// lengths were left 2.3 m unmet).
 pub const MIN_BAND_SPACING: f64 = 0.002;
+
+/// Smallest nonzero `vertex_radius` accepted, metres. A cylinder's radius is the lever
+/// through which its attachment points turn its clamps, so a shorter one makes each clamp's
+/// angle change on the scale of the radius. On three shapes over two scenes, radii of 0.1 to
+/// 3 mm ended unconverged at the 200-iteration budget in 13 of 18 solves, and 1e-12 m left
+/// lengths millimetres unmet; 5 mm converged in 27 to 111 iterations, 1 cm in 18 to 54, the
+/// paper's 3 cm in 15 to 27 (`docs/stability.md`, "Short rigid parts"). 0 pins the members at
+/// the vertex centres instead.
+pub const MIN_VERTEX_RADIUS: f64 = 0.005;
+
+/// Smallest nonzero `guide_length` accepted, metres. Guides of 10 um to 0.1 mm ended
+/// unconverged in 8 of 12 solves, and 1e-12 m left lengths 2 mm unmet; from 0.3 mm up every
+/// solve converged, at 1 mm in 14 to 65 iterations (`docs/stability.md`). 0 leaves the guide
+/// out.
+pub const MIN_GUIDE_LENGTH: f64 = 0.001;
 
 /// Smallest nonzero `turning_transition` accepted, radians: the bands' own transition, about
 /// a milliradian. A sharper one leaves the turning rows' energy a kink (at 1e-12 rad a solve
@@ -130,6 +147,31 @@ impl ModuleParams {
                     num(self.band_spacing)
                 ),
             ));
+        }
+        for (name, v, floor, zero) in [
+            (
+                "vertex_radius",
+                self.vertex_radius,
+                MIN_VERTEX_RADIUS,
+                "members pinned at the vertex centres",
+            ),
+            (
+                "guide_length",
+                self.guide_length,
+                MIN_GUIDE_LENGTH,
+                "no guide",
+            ),
+        ] {
+            if v > 0.0 && v < floor {
+                return Err(Error::invalid(
+                    what,
+                    format!(
+                        "{name} = {} m must be 0 ({zero}) or at least {floor} m: a shorter rigid \
+                         part makes the solve too stiff to follow",
+                        num(v)
+                    ),
+                ));
+            }
         }
         if self.turning_transition > 0.0 && self.turning_transition < MIN_TURNING_TRANSITION {
             return Err(Error::invalid(
@@ -407,6 +449,32 @@ mod tests {
                     // The value in a few characters, not three hundred digits.
                     assert!(e.len() < 300 && !e.contains("0000000000"), "{e}");
                 }
+            }
+        }
+    }
+
+    #[test]
+    fn short_rigid_parts_are_zero_or_at_their_floors() {
+        for (radius, guide, refused) in [
+            (0.0, 0.0, None),
+            (MIN_VERTEX_RADIUS, MIN_GUIDE_LENGTH, None),
+            (1e-12, 0.1, Some("vertex_radius")),
+            (0.004, 0.1, Some("vertex_radius")),
+            (0.03, 1e-12, Some("guide_length")),
+            (0.03, 0.0009, Some("guide_length")),
+        ] {
+            let p = ModuleParams {
+                vertex_radius: radius,
+                guide_length: guide,
+                ..Default::default()
+            };
+            match (p.validate(), refused) {
+                (Ok(()), None) => {}
+                (Err(e), Some(name)) => {
+                    let e = e.to_string();
+                    assert!(e.contains(name) && e.contains("must be 0"), "{e}");
+                }
+                (r, _) => panic!("{radius} {guide}: {r:?}"),
             }
         }
     }

@@ -175,6 +175,39 @@ pub fn cases(large: bool) -> Vec<Case> {
         must_converge: true,
         budget: 200,
     });
+    // The rigid parts at their floors and left out: a short cylinder turns its clamps on the
+    // scale of its radius (`meshtwin::module::MIN_VERTEX_RADIUS`).
+    for (name, radius, guide) in [
+        (
+            "vertex cylinders at their 5 mm floor",
+            meshtwin::module::MIN_VERTEX_RADIUS,
+            0.10,
+        ),
+        (
+            "guides at their 1 mm floor",
+            0.03,
+            meshtwin::module::MIN_GUIDE_LENGTH,
+        ),
+        ("no vertex cylinders or guides", 0.0, 0.0),
+    ] {
+        let scene = with_module(
+            w.clone(),
+            ModuleParams {
+                vertex_radius: radius,
+                guide_length: guide,
+                ..ModuleParams::default()
+            },
+        );
+        let shape = bulge(&scene, ww, wh, 0.12);
+        out.push(Case {
+            name: format!("bulge, {name}, exact readings"),
+            frame: measure(&scene, &shape).expect("layout"),
+            scene,
+            designed: Some(shape),
+            must_converge: true,
+            budget: 200,
+        });
+    }
     // Near-collinear members: a strip framed at both ends, rows almost straight.
     let strip = Grid::new(
         3,
