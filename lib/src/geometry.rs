@@ -228,6 +228,27 @@ impl Geometry {
     pub fn check(&self, scene: &crate::Scene) -> Result<()> {
         self.check_layout(scene)?;
         self.check_coordinates()?;
+        self.check_member_ends(scene)
+    }
+
+    /// Checks that every member's first and last points lie within [`MEMBER_END_TOLERANCE`]
+    /// of the centres of its edge's first and second vertices: the part of
+    /// [`Geometry::check`] that tells a geometry of another scene with the same counts. The
+    /// counts must match the scene's (an error otherwise); the members may have any number of
+    /// points from two.
+    pub fn check_member_ends(&self, scene: &crate::Scene) -> Result<()> {
+        if self.vertices.len() != scene.vertices.len() || self.members.len() != scene.edge_count() {
+            return Err(Error::invalid(
+                "geometry",
+                format!(
+                    "has {} vertices and {} members; the scene has {} vertices and {} edges",
+                    self.vertices.len(),
+                    self.members.len(),
+                    scene.vertices.len(),
+                    scene.edge_count()
+                ),
+            ));
+        }
         let distance = |a: [f64; 3], b: [f64; 3]| {
             ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
         };
@@ -239,10 +260,10 @@ impl Geometry {
         {
             let what = || format!("geometry member {e}");
             let [a, b] = edge.vertices;
-            let ends = [
-                ("first", m[0], a, "first"),
-                ("last", m[m.len() - 1], b, "second"),
-            ];
+            let (Some(&first), Some(&last)) = (m.first(), m.last()) else {
+                return Err(Error::invalid(what(), "has no points"));
+            };
+            let ends = [("first", first, a, "first"), ("last", last, b, "second")];
             for (end, point, v, which) in ends {
                 let d = distance(point, self.vertices[v]);
                 if d > MEMBER_END_TOLERANCE {

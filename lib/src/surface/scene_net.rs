@@ -24,7 +24,9 @@ pub struct SceneNet {
 
 impl SceneNet {
     /// The net of `scene` at `geometry`, which must have one vertex per scene vertex and one
-    /// member per module (any number of points: a surface needs no T-Module layout).
+    /// member per module (any number of points from two: a surface needs no T-Module layout),
+    /// each member ending at its edge's vertices ([`Geometry::check_member_ends`]: the
+    /// geometry of another scene with the same counts is refused, not patched over).
     pub fn new(scene: &Scene, geometry: &Geometry) -> Result<Self> {
         scene.validate()?;
         let topo = scene.topology();
@@ -41,6 +43,7 @@ impl SceneNet {
                 ),
             ));
         }
+        geometry.check_member_ends(scene)?;
         let mut edges = topo.edge_vertices();
         let mut members = geometry.members.clone();
         let mut framed = HashSet::new();
@@ -114,5 +117,24 @@ mod tests {
             .unwrap_err()
             .to_string();
         assert!(e.contains("one member per edge"), "{e}");
+    }
+
+    #[test]
+    fn a_geometry_whose_members_leave_their_vertices_is_refused() {
+        let scene = wall();
+        let mut g = displaced(&scene, |_| 0.0).unwrap();
+        // Any point count from two passes.
+        for m in &mut g.members {
+            let (a, b) = (m[0], m[m.len() - 1]);
+            *m = vec![a, b];
+        }
+        assert!(SceneNet::new(&scene, &g).is_ok());
+        // A member run backwards, as in a scene whose edges are ordered otherwise.
+        g.members[7].reverse();
+        let e = SceneNet::new(&scene, &g).unwrap_err().to_string();
+        assert!(
+            e.contains("geometry member 7") && e.contains("another scene"),
+            "{e}"
+        );
     }
 }

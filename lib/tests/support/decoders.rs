@@ -123,8 +123,15 @@ pub fn geometry_export(bytes: &[u8], scene: &Scene) -> bool {
     if g.check_layout(scene).is_err() {
         return false;
     }
-    // As `meshtwin export` builds it: the frame sides straight between their anchors.
-    let net = SceneNet::new(scene, &g).expect("a geometry of the scene's layout makes its net");
+    // As `meshtwin export` builds it: the frame sides straight between their anchors. A
+    // geometry whose member ends left their vertices is refused there.
+    let net = match SceneNet::new(scene, &g) {
+        Ok(net) => net,
+        Err(e) => {
+            assert!(g.check_member_ends(scene).is_err(), "{e}");
+            return false;
+        }
+    };
     let Ok(surface) = Surface::build(&net.net()) else {
         return false;
     };
