@@ -373,6 +373,28 @@ mod tests {
         .unwrap();
         let e = run(&args(&g, Some(&scene), out.clone(), None)).unwrap_err();
         assert!(format!("{e:#}").contains("face 1"), "{e:#}");
+        // A scene with the same counts whose edges run the other way: the geometry is not
+        // one of its shapes, and its members' ends say so.
+        let faces = vec![[0, 1, 4, 3], [1, 2, 5, 4]];
+        let reversed: Vec<[usize; 2]> = meshtwin::Topology::new(6, None, &faces)
+            .unwrap()
+            .edge_vertices()
+            .iter()
+            .map(|&[a, b]| [b, a])
+            .collect();
+        std::fs::write(
+            &scene,
+            json!({"format": "meshtwin/scene@1", "vertices": v6, "edges": reversed,
+                   "faces": faces})
+            .to_string(),
+        )
+        .unwrap();
+        let e = run(&args(&g, Some(&scene), out.clone(), None)).unwrap_err();
+        assert!(
+            format!("{e:#}").contains("geometry member 0")
+                && format!("{e:#}").contains("another scene"),
+            "{e:#}"
+        );
         let e = run(&args(&g, None, dir.path().join("x.ply"), None)).unwrap_err();
         assert!(e.to_string().contains("extension"), "{e}");
         assert!(!out.exists());
