@@ -5,8 +5,6 @@
 //! drain each port's output with [`Module::pop_tx`]. [`Module::next_deadline_us`] says when the
 //! module next needs a poll without new input.
 
-use heapless::Deque;
-
 use crate::calibration::{BandCalibration, PAGE_SIZE, StoredState};
 use crate::config::Settings;
 use crate::control::{BandController, ControlParams, ControlState};
@@ -207,7 +205,12 @@ struct Node {
     controllers: [BandController; BANDS],
     sweep: Option<Sweep>,
     last_sweep: Option<u16>,
-    actions: Deque<Action, 16>,
+    /// Bands whose motor drive changed since the board was last told (bit i = band i): the
+    /// board is given each band's current duty, so a change is never lost to a full queue.
+    motor_due: u8,
+    /// The stored state changed since the last page write: one write of the current state is
+    /// due (several changes between two polls are written once, the last one included).
+    flash_due: bool,
     stats: Stats,
     started_us: u64,
     /// Encoding space for bodies built here (replies), reused rather than zeroed per frame.
@@ -353,7 +356,8 @@ impl Node {
             controllers: [const { BandController::new(ControlParams::DEFAULT) }; BANDS],
             sweep: None,
             last_sweep: None,
-            actions: Deque::new(),
+            motor_due: 0,
+            flash_due: false,
             stats: Stats {
                 frames_in: 0,
                 frames_bad: 0,
@@ -386,7 +390,8 @@ impl Node {
         }
         self.sweep = None;
         self.last_sweep = None;
-        self.actions.clear();
+        self.motor_due = 0;
+        self.flash_due = false;
         self.stats = Stats::default();
         self.started_us = now_us;
         self.apply_settings();
@@ -441,7 +446,7 @@ impl Node {
         if let Some(s) = &self.sweep {
             t = t.min(if s.own_due { 0 } else { s.deadline_us });
         }
-        if !self.actions.is_empty() {
+        if self.motor_due != 0 || self.flash_due {
             t = 0;
         }
         if self
@@ -457,7 +462,7 @@ impl Node {
 
     /// Runs timers and the scan; returns the next hardware action, or `None` when idle.
     fn poll(&mut self, now_us: u64) -> Option<Action> {
-        if let Some(a) = self.actions.pop_front() {
+        if let Some(a) = self.due_action() {
             return Some(a);
         }
         if now_us >= self.next_hello_us {
@@ -476,13 +481,10 @@ impl Node {
             let before = self.controllers[b].duty();
             let d = self.controllers[b].tick(now_us);
             if d != before {
-                self.push_action(Action::Motor {
-                    band: b as u8,
-                    duty: d,
-                });
+                self.motor_due |= 1 << b;
             }
         }
-        if let Some(a) = self.actions.pop_front() {
+        if let Some(a) = self.due_action() {
             return Some(a);
         }
         loop {
@@ -491,12 +493,12 @@ impl Node {
                     return Some(Action::SetSwitch { select, pull });
                 }
                 ScanAction::Sample => return Some(Action::SampleAdc),
-                ScanAction::Idle { .. } => return self.actions.pop_front(),
+                ScanAction::Idle { .. } => return self.due_action(),
                 ScanAction::Complete(raw) => {
                     self.sensor
                         .update(&raw, now_us, self.state.settings.confirm_scans);
                     self.run_controllers(now_us);
-                    if let Some(a) = self.actions.pop_front() {
+                    if let Some(a) = self.due_action() {
                         return Some(a);
                     }
                 }
@@ -504,10 +506,22 @@ impl Node {
         }
     }
 
-    fn push_action(&mut self, a: Action) {
-        if self.actions.push_back(a).is_err() {
-            self.stats.dropped += 1;
+    /// The next hardware action owed to the board: a changed motor drive (the band's current
+    /// duty) first, then the page write of the current stored state.
+    fn due_action(&mut self) -> Option<Action> {
+        if self.motor_due != 0 {
+            let b = self.motor_due.trailing_zeros() as usize;
+            self.motor_due &= !(1 << b);
+            return Some(Action::Motor {
+                band: b as u8,
+                duty: self.controllers[b].duty(),
+            });
         }
+        if self.flash_due {
+            self.flash_due = false;
+            return Some(Action::WriteFlash(self.state.to_page()));
+        }
+        None
     }
 
     fn run_controllers(&mut self, now_us: u64) {
@@ -521,10 +535,7 @@ impl Node {
             let before = self.controllers[b].duty();
             let d = self.controllers[b].update(&r, ext, now_us);
             if d != before {
-                self.push_action(Action::Motor {
-                    band: b as u8,
-                    duty: d,
-                });
+                self.motor_due |= 1 << b;
             }
         }
     }
@@ -690,8 +701,7 @@ impl Node {
     }
 
     fn persist(&mut self) {
-        let page = self.state.to_page();
-        self.push_action(Action::WriteFlash(page));
+        self.flash_due = true;
     }
 
     fn execute(&mut self, m: Message, now_us: u64) -> Message {
@@ -781,13 +791,11 @@ impl Node {
                 if self.config.kind != ModuleKind::Actuated {
                     return nack(NackCode::NotActuated);
                 }
-                for b in 0..BANDS {
-                    self.controllers[b].stop();
-                    self.push_action(Action::Motor {
-                        band: b as u8,
-                        duty: 0,
-                    });
+                for c in &mut self.controllers {
+                    c.stop();
                 }
+                // Every band told 0, whatever the board was told last.
+                self.motor_due = (1 << BANDS) - 1;
                 ack
             }
             Message::Configure { key, value } => {

@@ -313,3 +313,64 @@ fn a_stale_reading_stops_the_controller() {
     assert_eq!(c.tick(22_000), 0);
     assert_eq!(c.state(), ControlState::Stopped(ControlFault::Stale));
 }
+
+/// Queues `messages` for the rig's module and hands them over in one receive, as one USB
+/// transfer carrying many frames would; replies are discarded.
+fn burst(rig: &mut Rig, messages: &[Message]) {
+    let mut bytes = Vec::new();
+    let mut buf = [0u8; 8192];
+    for chunk in messages.chunks(meshtwin_firmware::host::WINDOW) {
+        let mut host = Requester::new(RequesterConfig::default());
+        for m in chunk {
+            host.send(&[], *m, rig.now_us).unwrap();
+        }
+        let n = host.pop_tx(&mut buf);
+        bytes.extend_from_slice(&buf[..n]);
+    }
+    rig.module.receive(USB_PORT, &bytes, rig.now_us);
+    rig.service();
+    while rig.module.pop_tx(USB_PORT, &mut buf) != 0 {}
+}
+
+#[test]
+fn a_stop_behind_a_burst_of_configure_commands_still_stops_the_motor() {
+    let mut rig = actuated_rig();
+    let mut host = Requester::new(RequesterConfig::default());
+    let t = Targets {
+        mask: 0b1111,
+        extension: [15_000; 4],
+        timeout_ms: 5_000,
+    };
+    command(&mut rig, &mut host, Message::SetTargets(t));
+    rig.run_until(rig.now_us + 100_000);
+    assert!(rig.motor.iter().all(|&d| d != 0), "{:?}", rig.motor);
+    let mut messages: Vec<Message> = (0..16)
+        .map(|i| Message::Configure {
+            key: ConfigKey::GainPerMille,
+            value: 100 + i,
+        })
+        .collect();
+    messages.push(Message::Stop);
+    burst(&mut rig, &messages);
+    assert_eq!(rig.module.control_states(), [ControlState::Idle; 4]);
+    assert_eq!(rig.motor, [0; 4], "acknowledged stop left motors driving");
+    let p = rig.position(3);
+    rig.run_until(rig.now_us + 100_000);
+    assert_eq!(rig.position(3), p, "band 3 moved after the stop");
+}
+
+#[test]
+fn every_acknowledged_setting_of_a_burst_reaches_the_flash_page() {
+    let mut rig = actuated_rig();
+    let messages: Vec<Message> = (0..20)
+        .map(|i| Message::Configure {
+            key: ConfigKey::HelloPeriodMs,
+            value: 100 + i,
+        })
+        .collect();
+    burst(&mut rig, &messages);
+    assert_eq!(rig.module.settings().hello_period_ms, 119);
+    let stored = StoredState::from_page(rig.flash.as_ref().expect("no page written")).unwrap();
+    assert_eq!(stored.settings.hello_period_ms, 119, "last write lost");
+    assert_eq!(rig.module.stats().dropped, 0);
+}
