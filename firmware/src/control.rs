@@ -184,7 +184,7 @@ impl BandController {
                     (self.params.max_speed_um_s as u64 * self.params.jump_speed_factor as u64 * dt
                         / 1_000_000) as i64
                         + self.params.jump_margin_um as i64;
-                if ((extension_um - prev) as i64).abs() > allowed {
+                if (extension_um as i64 - prev as i64).abs() > allowed {
                     return self.fault(ControlFault::ImplausibleJump);
                 }
                 dt
@@ -197,20 +197,24 @@ impl BandController {
         self.last = Some((extension_um, reading.scanned_us));
         self.last_update_us = Some(now_us);
 
+        // Differences in i64: a calibrated extension may be anywhere in i32 (an extreme
+        // calibration offset), and so may the setpoint, which starts from it.
         // Rate limit: the setpoint ramps toward the target at the allowed speed.
         let step =
-            (self.params.max_speed_um_s as u64 * dt_us / 1_000_000).min(i32::MAX as u64) as i32;
-        let to_go = self.target_um - self.setpoint_um;
-        self.setpoint_um += to_go.clamp(-step, step);
+            (self.params.max_speed_um_s as u64 * dt_us / 1_000_000).min(i32::MAX as u64) as i64;
+        let to_go = self.target_um as i64 - self.setpoint_um as i64;
+        // Between the setpoint and the target, so within i32.
+        self.setpoint_um = (self.setpoint_um as i64 + to_go.clamp(-step, step)) as i32;
 
-        let err_target = self.target_um - extension_um;
-        if err_target.abs() <= self.params.deadband_um {
+        let deadband = self.params.deadband_um as i64;
+        let err_target = self.target_um as i64 - extension_um as i64;
+        if err_target.abs() <= deadband {
             self.state = ControlState::Holding;
             self.setpoint_um = self.target_um;
             self.duty = 0;
             return 0;
         }
-        if self.state == ControlState::Holding && err_target.abs() <= 2 * self.params.deadband_um {
+        if self.state == ControlState::Holding && err_target.abs() <= 2 * deadband {
             // Hysteresis around the target: do not hunt within one cell.
             self.duty = 0;
             return 0;
@@ -222,8 +226,8 @@ impl BandController {
         if now_us > self.deadline_us {
             return self.fault(ControlFault::Timeout);
         }
-        let err = self.setpoint_um - extension_um;
-        let raw = err as i64 * self.params.gain_per_mille as i64 / 1000;
+        let err = self.setpoint_um as i64 - extension_um as i64;
+        let raw = err * self.params.gain_per_mille as i64 / 1000;
         let max = self.params.max_duty.clamp(0, MAX_DUTY) as i64;
         let mut duty = raw.clamp(-max, max) as i16;
         let min = self.params.min_duty.min(self.params.max_duty);

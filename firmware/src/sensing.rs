@@ -183,14 +183,18 @@ pub struct Derived {
 /// when all four bands read, L = 2r + g + 2 s_min + e_outer_a + e_outer_b with outer bands only;
 /// theta = (e_outer - e_inner) / d per side.
 pub fn derive(ext: [Option<i32>; BANDS]) -> Derived {
-    let base = 2 * VERTEX_RADIUS_UM + GUIDE_UM + 2 * SPAN_MIN_UM;
-    let length_um = match ext {
-        [Some(oa), Some(ia), Some(ob), Some(ib)] => Some(base + (oa + ia) / 2 + (ob + ib) / 2),
-        [Some(oa), _, Some(ob), _] => Some(base + oa + ob),
+    // In i64, saturated to i32: extensions span all of i32 under an extreme calibration.
+    let sat = |v: i64| v.clamp(i32::MIN as i64, i32::MAX as i64) as i32;
+    let base = (2 * VERTEX_RADIUS_UM + GUIDE_UM + 2 * SPAN_MIN_UM) as i64;
+    let length_um = match ext.map(|e| e.map(i64::from)) {
+        [Some(oa), Some(ia), Some(ob), Some(ib)] => Some(sat(base + (oa + ia) / 2 + (ob + ib) / 2)),
+        [Some(oa), _, Some(ob), _] => Some(sat(base + oa + ob)),
         _ => None,
     };
     let bend = |o: Option<i32>, i: Option<i32>| -> Option<i32> {
-        Some(((o? as i64 - i? as i64) * 1_000_000 / BAND_SPACING_UM as i64) as i32)
+        Some(sat(
+            (o? as i64 - i? as i64) * 1_000_000 / BAND_SPACING_UM as i64
+        ))
     };
     Derived {
         length_um,
@@ -204,7 +208,7 @@ pub fn derive(ext: [Option<i32>; BANDS]) -> Derived {
 /// Builds the wire record (0.01 mm, milliradians) from statuses and extensions.
 pub fn lengths_record(status: [BandStatus; BANDS], ext: [Option<i32>; BANDS]) -> Lengths {
     let d = derive(ext);
-    let centi = |um: i32| ((um + 5).div_euclid(10)).clamp(0, 0xFFFE) as u16;
+    let centi = |um: i32| ((um as i64 + 5).div_euclid(10)).clamp(0, 0xFFFE) as u16;
     let mrad = |urad: i32| (urad as i64 + if urad >= 0 { 500 } else { -500 }) / 1000;
     Lengths {
         status,

@@ -374,3 +374,34 @@ fn every_acknowledged_setting_of_a_burst_reaches_the_flash_page() {
     assert_eq!(stored.settings.hello_period_ms, 119, "last write lost");
     assert_eq!(rig.module.stats().dropped, 0);
 }
+#[test]
+fn an_extreme_calibration_offset_reads_and_drives_without_overflow() {
+    let mut rig = actuated_rig();
+    let mut host = Requester::new(RequesterConfig::default());
+    for offset_um in [i32::MIN, i32::MAX] {
+        for band in 0..4 {
+            let set = Message::Calibrate(CalibrateOp::Set {
+                band,
+                cal: meshtwin_firmware::calibration::BandCalibration {
+                    offset_um,
+                    scale_ppm: 2_000_000,
+                },
+            });
+            let reply = command(&mut rig, &mut host, set);
+            assert!(matches!(reply, Message::Calibration { .. }), "{reply:?}");
+        }
+        let l = lengths(&mut rig, &mut host);
+        assert_eq!(l.status, [BandStatus::Ok; 4]);
+        // Saturated at the record's ends rather than wrapped.
+        let end = if offset_um < 0 { 0xFFFE } else { 0 };
+        assert_eq!((l.extension, l.length), ([end; 4], end), "{l:?}");
+        let t = Targets {
+            mask: 0b1111,
+            extension: [15_000; 4],
+            timeout_ms: 1_000,
+        };
+        command(&mut rig, &mut host, Message::SetTargets(t));
+        rig.run_until(rig.now_us + 50_000);
+        command(&mut rig, &mut host, Message::Stop);
+    }
+}
