@@ -5,6 +5,8 @@ use crate::packet::BANDS;
 
 /// Scale of 1.0 in parts per million.
 pub const UNIT_SCALE_PPM: u32 = 1_000_000;
+/// Scales the calibrate command accepts, parts per million.
+pub const SCALE_RANGE_PPM: core::ops::RangeInclusive<u32> = 500_000..=2_000_000;
 
 /// Calibration of one band: `extension = (position - offset) * scale`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
@@ -77,6 +79,10 @@ pub enum PageError {
     /// The payload does not deserialise.
     #[error("flash page payload does not deserialise")]
     Payload,
+    /// A stored value is outside what a configure or calibrate command accepts (a page of
+    /// another firmware version, or damage the CRC did not catch); names the field.
+    #[error("flash page {0} is out of range")]
+    OutOfRange(&'static str),
 }
 
 impl Default for StoredState {
@@ -121,7 +127,18 @@ impl StoredState {
         if PAGE_CRC.checksum(&page[..6 + n]) != crc {
             return Err(PageError::Crc);
         }
-        postcard::from_bytes(&page[6..6 + n]).map_err(|_| PageError::Payload)
+        let state: Self = postcard::from_bytes(&page[6..6 + n]).map_err(|_| PageError::Payload)?;
+        if let Some(key) = state.settings.out_of_range() {
+            return Err(PageError::OutOfRange(key.name()));
+        }
+        if state
+            .bands
+            .iter()
+            .any(|b| !SCALE_RANGE_PPM.contains(&b.scale_ppm))
+        {
+            return Err(PageError::OutOfRange("band scale"));
+        }
+        Ok(state)
     }
 }
 
@@ -169,5 +186,33 @@ mod tests {
             ..c
         };
         assert_eq!(c2.apply(50_000), 10_200);
+    }
+
+    #[test]
+    fn a_page_with_settings_or_scales_out_of_range_is_refused() {
+        let mut s = StoredState::default();
+        s.settings.hello_period_ms = 0;
+        assert_eq!(
+            StoredState::from_page(&s.to_page()),
+            Err(PageError::OutOfRange("hello period"))
+        );
+        let mut s = StoredState::default();
+        s.settings.oversample = 17;
+        assert_eq!(
+            StoredState::from_page(&s.to_page()),
+            Err(PageError::OutOfRange("oversample"))
+        );
+        let mut s = StoredState::default();
+        s.bands[3].scale_ppm = 0;
+        assert_eq!(
+            StoredState::from_page(&s.to_page()),
+            Err(PageError::OutOfRange("band scale"))
+        );
+        // Every value a configure or calibrate command can set is accepted.
+        let mut s = StoredState::default();
+        s.settings.scan_period_us = 1_000_000;
+        s.bands[0].scale_ppm = 500_000;
+        s.bands[1].offset_um = i32::MIN;
+        assert_eq!(StoredState::from_page(&s.to_page()), Ok(s));
     }
 }

@@ -39,18 +39,55 @@ impl Settings {
         gain_per_mille: 100,
     };
 
+    /// Every key, in key order.
+    pub const KEYS: [ConfigKey; 7] = [
+        ConfigKey::Oversample,
+        ConfigKey::SettleUs,
+        ConfigKey::ConfirmScans,
+        ConfigKey::ScanPeriodUs,
+        ConfigKey::HelloPeriodMs,
+        ConfigKey::MaxSpeedUmPerS,
+        ConfigKey::GainPerMille,
+    ];
+
+    /// The values the configure command accepts for `key`.
+    pub const fn range(key: ConfigKey) -> core::ops::RangeInclusive<u32> {
+        match key {
+            ConfigKey::Oversample => 1..=16,
+            ConfigKey::SettleUs => 1..=10_000,
+            ConfigKey::ConfirmScans => 1..=16,
+            ConfigKey::ScanPeriodUs => 100..=1_000_000,
+            ConfigKey::HelloPeriodMs => 10..=60_000,
+            ConfigKey::MaxSpeedUmPerS => 1..=1_000_000,
+            ConfigKey::GainPerMille => 1..=1000,
+        }
+    }
+
+    /// The current value of `key`.
+    pub fn get(&self, key: ConfigKey) -> u32 {
+        match key {
+            ConfigKey::Oversample => self.oversample as u32,
+            ConfigKey::SettleUs => self.settle_us,
+            ConfigKey::ConfirmScans => self.confirm_scans as u32,
+            ConfigKey::ScanPeriodUs => self.scan_period_us,
+            ConfigKey::HelloPeriodMs => self.hello_period_ms,
+            ConfigKey::MaxSpeedUmPerS => self.max_speed_um_s,
+            ConfigKey::GainPerMille => self.gain_per_mille,
+        }
+    }
+
+    /// The first setting outside what the configure command accepts, if any (settings read
+    /// from a flash page are checked with this: a zero hello period would send hellos at every
+    /// poll and forget every neighbour at once).
+    pub fn out_of_range(&self) -> Option<ConfigKey> {
+        Self::KEYS
+            .into_iter()
+            .find(|&k| !Self::range(k).contains(&self.get(k)))
+    }
+
     /// Applies one configure command; `false` (and no change) when the value is out of range.
     pub fn set(&mut self, key: ConfigKey, value: u32) -> bool {
-        let ok = match key {
-            ConfigKey::Oversample => (1..=16).contains(&value),
-            ConfigKey::SettleUs => (1..=10_000).contains(&value),
-            ConfigKey::ConfirmScans => (1..=16).contains(&value),
-            ConfigKey::ScanPeriodUs => (100..=1_000_000).contains(&value),
-            ConfigKey::HelloPeriodMs => (10..=60_000).contains(&value),
-            ConfigKey::MaxSpeedUmPerS => (1..=1_000_000).contains(&value),
-            ConfigKey::GainPerMille => (1..=1000).contains(&value),
-        };
-        if !ok {
+        if !Self::range(key).contains(&value) {
             return false;
         }
         match key {

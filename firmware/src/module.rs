@@ -5,7 +5,7 @@
 //! drain each port's output with [`Module::pop_tx`]. [`Module::next_deadline_us`] says when the
 //! module next needs a poll without new input.
 
-use crate::calibration::{BandCalibration, PAGE_SIZE, StoredState};
+use crate::calibration::{BandCalibration, PAGE_SIZE, SCALE_RANGE_PPM, StoredState};
 use crate::config::Settings;
 use crate::control::{BandController, ControlParams, ControlState};
 use crate::frame::{FrameDecoder, MAX_WIRE, encode_into, max_frame_len};
@@ -743,7 +743,7 @@ impl Node {
                         }
                     }
                     CalibrateOp::Set { cal, band } => {
-                        if !(500_000..=2_000_000).contains(&cal.scale_ppm) {
+                        if !SCALE_RANGE_PPM.contains(&cal.scale_ppm) {
                             return nack(NackCode::BadArgument);
                         }
                         self.state.bands[band as usize] = cal;
@@ -1119,5 +1119,32 @@ mod tests {
         assert!(last);
         assert_eq!(ids.len(), cap + 1);
         assert!(ids.contains(&0x77));
+    }
+
+    #[test]
+    fn a_page_with_a_zero_hello_period_is_not_run() {
+        use crate::calibration::StoredState;
+        let mut state = StoredState::default();
+        state.settings.hello_period_ms = 0;
+        let cfg = ModuleConfig {
+            id: 0x78,
+            kind: ModuleKind::Sensing,
+            bands: 0x0F,
+        };
+        let mut m = Module::new(cfg, Some(&state.to_page()), 0);
+        assert_eq!(*m.settings(), Settings::DEFAULT);
+        // One round of hellos, then the module is idle until the next period.
+        for now in [0, 10, 20] {
+            for _ in 0..1000 {
+                match m.poll(now) {
+                    None => break,
+                    Some(Action::SampleAdc) => m.adc_sample(0, 4095),
+                    Some(_) => {}
+                }
+            }
+        }
+        assert!(m.next_deadline_us() > 20);
+        let hello = crate::frame::encode_frame(&Packet::Hello(Hello { id: 0x78, port: 0 }));
+        assert_eq!(m.tx_len(0), hello.len(), "one hello on port 0");
     }
 }

@@ -392,6 +392,19 @@ pub enum ConfigKey {
 }
 
 impl ConfigKey {
+    /// The setting's name, for errors.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Oversample => "oversample",
+            Self::SettleUs => "settle time",
+            Self::ConfirmScans => "confirm scans",
+            Self::ScanPeriodUs => "scan period",
+            Self::HelloPeriodMs => "hello period",
+            Self::MaxSpeedUmPerS => "actuator rate limit",
+            Self::GainPerMille => "controller gain",
+        }
+    }
+
     fn from_u8(v: u8) -> Option<Self> {
         Some(match v {
             1 => Self::Oversample,
