@@ -22,6 +22,14 @@ pub const TX_CAPACITY: usize = 16 * 1024;
 const _: () = assert!(TX_CAPACITY.is_power_of_two());
 /// A neighbour not heard from for this many hello periods is forgotten.
 pub const NEIGHBOUR_EXPIRY_PERIODS: u64 = 3;
+/// Sweep numbers a module remembers having joined (a later copy of one is declined).
+pub const RECENT_SWEEPS: usize = 4;
+/// A joined sweep number is remembered for its budget plus this long, then forgotten (so a
+/// restarted computer numbering its sweeps from the start again is not declined).
+pub const SWEEP_MEMORY_US: u64 = 1_000_000;
+/// Deepest module that forwards a sweep request: a route reaches no further (its return path,
+/// one port per module passed, must fit [`MAX_HOPS`] for the answer).
+pub const MAX_SWEEP_DEPTH: u8 = (MAX_HOPS - 1) as u8;
 
 /// Something the board must do.
 // No heap on the board: variants stay inline rather than boxed.
@@ -204,7 +212,8 @@ struct Node {
     sensor: Sensor,
     controllers: [BandController; BANDS],
     sweep: Option<Sweep>,
-    last_sweep: Option<u16>,
+    /// Sweep numbers joined recently, each with the time it is forgotten.
+    recent_sweeps: [Option<(u16, u64)>; RECENT_SWEEPS],
     /// Bands whose motor drive changed since the board was last told (bit i = band i): the
     /// board is given each band's current duty, so a change is never lost to a full queue.
     motor_due: u8,
@@ -355,7 +364,7 @@ impl Node {
             sensor: Sensor::new(config.bands),
             controllers: [const { BandController::new(ControlParams::DEFAULT) }; BANDS],
             sweep: None,
-            last_sweep: None,
+            recent_sweeps: [None; RECENT_SWEEPS],
             motor_due: 0,
             flash_due: false,
             stats: Stats {
@@ -389,7 +398,7 @@ impl Node {
             *c = BandController::new(ControlParams::DEFAULT);
         }
         self.sweep = None;
-        self.last_sweep = None;
+        self.recent_sweeps = [None; RECENT_SWEEPS];
         self.motor_due = 0;
         self.flash_due = false;
         self.stats = Stats::default();
@@ -812,7 +821,12 @@ impl Node {
     }
 
     fn on_sweep_request(&mut self, port: u8, s: SweepRequest, now_us: u64) {
-        if self.last_sweep == Some(s.sweep) {
+        let joined = self
+            .recent_sweeps
+            .iter()
+            .flatten()
+            .any(|&(n, until)| n == s.sweep && now_us < until);
+        if joined {
             let decline = sweep_reply_header(
                 s.sweep,
                 s.query,
@@ -822,7 +836,21 @@ impl Node {
             self.send_parts(port, &[&decline]);
             return;
         }
-        self.last_sweep = Some(s.sweep);
+        if let Some(running) = &self.sweep
+            && (s.sweep.wrapping_sub(running.sweep) as i16) < 0
+        {
+            // An older sweep than the running one (the computer abandoned it): not joined, or
+            // copies of overlapping sweeps would keep displacing each other around the mesh's
+            // cycles. No decline either: its sender gives this port up at its deadline and
+            // reports that sweep incomplete.
+            self.stats.dropped += 1;
+            return;
+        }
+        // Replaces an expired entry, else the one forgotten first.
+        let slot = (0..RECENT_SWEEPS)
+            .min_by_key(|&i| self.recent_sweeps[i].map_or(0, |(_, until)| until))
+            .unwrap_or(0);
+        self.recent_sweeps[slot] = Some((s.sweep, now_us + s.budget_us as u64 + SWEEP_MEMORY_US));
         let child_budget = s.budget_us.saturating_sub(s.margin_us as u32);
         let wait = s.budget_us.saturating_sub(s.margin_us as u32 / 2);
         let mut pending = 0u8;
@@ -834,8 +862,13 @@ impl Node {
         }
         .encode(&mut fwd)
         .unwrap_or(0);
+        let mut beyond_reach = false;
         for q in 0..UART_PORTS as u8 {
             if q != port && self.link_up(q) {
+                if s.depth >= MAX_SWEEP_DEPTH {
+                    beyond_reach = true;
+                    continue;
+                }
                 pending |= 1 << q;
                 self.send_parts(q, &[&fwd[..n]]);
             }
@@ -846,7 +879,8 @@ impl Node {
             parent: port,
             pending,
             deadline_us: now_us + wait as u64,
-            incomplete: false,
+            // Neighbours left unread at the depth limit.
+            incomplete: beyond_reach,
             own_due: true,
             requested_us: now_us,
             batch: heapless::Vec::new(),

@@ -220,3 +220,113 @@ fn records_lost_to_a_full_buffer_mark_the_sweep_incomplete() {
         Some(sweep_flags::LAST | sweep_flags::INCOMPLETE)
     );
 }
+
+#[test]
+fn a_sweep_is_not_forwarded_beyond_the_deepest_routable_module_and_says_so() {
+    use meshtwin_firmware::frame::{FrameDecoder, encode_frame};
+    use meshtwin_firmware::module::MAX_SWEEP_DEPTH;
+    use meshtwin_firmware::{Module, ModuleConfig};
+    let cfg = ModuleConfig {
+        id: 1,
+        kind: ModuleKind::Sensing,
+        bands: 0x0F,
+    };
+    for (depth, forwarded) in [(MAX_SWEEP_DEPTH - 1, true), (MAX_SWEEP_DEPTH, false)] {
+        let mut m = Module::new(cfg, None, 0);
+        for p in 0..2u8 {
+            let hello = Hello {
+                id: 2 + p as u64,
+                port: 0,
+            };
+            m.receive(p, &encode_frame(&Packet::Hello(hello)), 0);
+        }
+        let mut buf = vec![0u8; 4096];
+        for p in 0..2 {
+            while m.pop_tx(p, &mut buf) != 0 {}
+        }
+        let req = SweepRequest {
+            sweep: 3,
+            query: Query::Identity,
+            depth,
+            budget_us: 100_000,
+            margin_us: 1_000,
+        };
+        m.receive(0, &encode_frame(&Packet::SweepRequest(req)), 10);
+        while m.poll(20).is_some() {}
+        let mut packets = |port| {
+            let n = m.pop_tx(port, &mut buf);
+            let mut d = FrameDecoder::new();
+            buf[..n]
+                .iter()
+                .filter_map(|&b| d.push(b).and_then(Result::ok))
+                .collect::<Vec<_>>()
+        };
+        let down = packets(1);
+        let up = packets(0);
+        assert_eq!(
+            down.iter()
+                .any(|p| matches!(p, Packet::SweepRequest(r) if r.depth == depth + 1)),
+            forwarded,
+            "depth {depth}: {down:?}"
+        );
+        let last = up.iter().find_map(|p| match p {
+            Packet::SweepReply(r) if r.flags & sweep_flags::LAST != 0 => Some(r.flags),
+            _ => None,
+        });
+        let expected = (!forwarded).then_some(sweep_flags::LAST | sweep_flags::INCOMPLETE);
+        assert_eq!(last, expected, "depth {depth}");
+    }
+}
+
+#[test]
+fn a_late_copy_of_an_older_sweep_does_not_displace_the_running_one() {
+    use meshtwin_firmware::frame::{FrameDecoder, encode_frame};
+    use meshtwin_firmware::{Module, ModuleConfig};
+    let cfg = ModuleConfig {
+        id: 1,
+        kind: ModuleKind::Sensing,
+        bands: 0x0F,
+    };
+    let mut m = Module::new(cfg, None, 0);
+    for p in 0..2u8 {
+        let hello = Hello {
+            id: 2 + p as u64,
+            port: 0,
+        };
+        m.receive(p, &encode_frame(&Packet::Hello(hello)), 0);
+    }
+    let mut buf = vec![0u8; 4096];
+    for p in 0..2 {
+        while m.pop_tx(p, &mut buf) != 0 {}
+    }
+    let request = |sweep| {
+        encode_frame(&Packet::SweepRequest(SweepRequest {
+            sweep,
+            query: Query::Identity,
+            depth: 0,
+            budget_us: 100_000,
+            margin_us: 1_000,
+        }))
+    };
+    // Sweep 10 from port 0; then the first copy of the abandoned sweep 9 reaches port 1.
+    m.receive(0, &request(10), 10);
+    m.receive(1, &request(9), 20);
+    let last = SweepReply {
+        sweep: 10,
+        query: Query::Identity,
+        flags: sweep_flags::LAST,
+        records: heapless::Vec::new(),
+    };
+    m.receive(1, &encode_frame(&Packet::SweepReply(last)), 30);
+    while m.poll(40).is_some() {}
+    let n = m.pop_tx(0, &mut buf);
+    let mut d = FrameDecoder::new();
+    let replies: Vec<_> = buf[..n]
+        .iter()
+        .filter_map(|&b| match d.push(b) {
+            Some(Ok(Packet::SweepReply(r))) => Some((r.sweep, r.flags, r.records.len())),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(replies, vec![(10, sweep_flags::LAST, 1)]);
+}
