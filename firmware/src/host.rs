@@ -40,8 +40,9 @@ pub enum RequestError {
     /// [`WINDOW`] commands are already in flight.
     #[error("{WINDOW} commands already in flight")]
     WindowFull,
-    /// The route has more than [`MAX_HOPS`] hops or a port above 4.
-    #[error("route is longer than {MAX_HOPS} hops or names a port above 4")]
+    /// The route has more than [`MAX_ROUTE`] hops (no answer could come back) or a port
+    /// above 4.
+    #[error("route is longer than {MAX_ROUTE} hops or names a port above 4")]
     BadRoute,
     /// The message is a reply, not a command.
     #[error("message type {0:#04x} is not a command")]
@@ -160,6 +161,9 @@ impl Requester {
         }
         if self.pending.is_full() {
             return Err(RequestError::WindowFull);
+        }
+        if route.len() > MAX_ROUTE {
+            return Err(RequestError::BadRoute);
         }
         let hops = Hops::from_slice(route).map_err(|_| RequestError::BadRoute)?;
         if hops.iter().any(|&p| p > USB_PORT) {
@@ -290,7 +294,7 @@ mod map {
     use std::collections::{BTreeMap, BTreeSet, VecDeque};
     use std::vec::Vec;
 
-    use crate::packet::{Hops, NeighbourTable};
+    use crate::packet::{Hops, MAX_ROUTE, NeighbourTable};
 
     /// One module as seen from the relay.
     #[derive(Debug, Clone, PartialEq, Eq)]
@@ -341,7 +345,8 @@ mod map {
                         continue;
                     }
                     let mut route = me.route.clone();
-                    if route.push(port as u8).is_err() {
+                    // Beyond MAX_ROUTE a module could not answer.
+                    if route.len() >= MAX_ROUTE || route.push(port as u8).is_err() {
                         continue;
                     }
                     map.modules.insert(
@@ -415,7 +420,7 @@ mod map {
                     continue;
                 }
                 let mut r = route.clone();
-                if r.push(port as u8).is_ok() {
+                if r.len() < MAX_ROUTE && r.push(port as u8).is_ok() {
                     self.queue.push_back(r);
                 }
             }

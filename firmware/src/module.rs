@@ -27,9 +27,9 @@ pub const RECENT_SWEEPS: usize = 4;
 /// A joined sweep number is remembered for its budget plus this long, then forgotten (so a
 /// restarted computer numbering its sweeps from the start again is not declined).
 pub const SWEEP_MEMORY_US: u64 = 1_000_000;
-/// Deepest module that forwards a sweep request: a route reaches no further (its return path,
-/// one port per module passed, must fit [`MAX_HOPS`] for the answer).
-pub const MAX_SWEEP_DEPTH: u8 = (MAX_HOPS - 1) as u8;
+/// Deepest module that forwards a sweep request: a route reaches no further
+/// ([`MAX_ROUTE`]).
+pub const MAX_SWEEP_DEPTH: u8 = MAX_ROUTE as u8;
 
 /// Something the board must do.
 // No heap on the board: variants stay inline rather than boxed.

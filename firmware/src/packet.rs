@@ -9,6 +9,9 @@ pub const PROTOCOL_VERSION: u8 = 1;
 pub const MAX_BODY: usize = 512;
 /// Largest hop list (and return path) a routed packet carries.
 pub const MAX_HOPS: usize = 128;
+/// Longest route a command can take and be answered: the target's reply route is the port the
+/// command came in on plus the return path, which must fit [`MAX_HOPS`].
+pub const MAX_ROUTE: usize = MAX_HOPS - 1;
 /// Largest number of records in one sweep reply (also bounded by [`MAX_BODY`]).
 pub const MAX_RECORDS: usize = 42;
 /// UART ports of a T-Module (0..=3).

@@ -211,3 +211,32 @@ proptest! {
         }
     }
 }
+
+#[test]
+fn the_longest_route_the_requester_takes_is_answered() {
+    use meshtwin_firmware::host::RequestError;
+    // Two modules: back and forth between them, 127 hops end at module 1.
+    let mut mesh = InstantMesh::new(&[20, 21], &[((0, 1), (1, 0))], 0);
+    let route: Vec<u8> = (0..MAX_HOPS - 1).map(|i| [1, 0][i % 2]).collect();
+    let tag = mesh
+        .host
+        .send(&route, Message::Identify, mesh.now_us)
+        .unwrap();
+    mesh.settle();
+    let reply = mesh.events.iter().find_map(|e| match e {
+        Event::Reply {
+            tag: t,
+            message: Message::Reply(r),
+            ..
+        } if *t == tag => Some(r.id),
+        _ => None,
+    });
+    assert_eq!(reply, Some(21));
+    // One more hop leaves the target no room for the port its reply goes out on.
+    let mut longer = route.clone();
+    longer.push(1);
+    assert_eq!(
+        mesh.host.send(&longer, Message::Identify, mesh.now_us),
+        Err(RequestError::BadRoute)
+    );
+}
