@@ -40,9 +40,9 @@ pub enum RequestError {
     /// [`WINDOW`] commands are already in flight.
     #[error("{WINDOW} commands already in flight")]
     WindowFull,
-    /// The route has more than [`MAX_ROUTE`] hops (no answer could come back) or a port
-    /// above 4.
-    #[error("route is longer than {MAX_ROUTE} hops or names a port above 4")]
+    /// The route has more than [`MAX_ROUTE`] hops (no answer could come back) or names a port
+    /// other than a UART port 0..=3 (port 4, USB, leads only back to the computer).
+    #[error("route is longer than {MAX_ROUTE} hops or names a port other than 0..=3")]
     BadRoute,
     /// The message is a reply, not a command.
     #[error("message type {0:#04x} is not a command")]
@@ -166,7 +166,7 @@ impl Requester {
             return Err(RequestError::BadRoute);
         }
         let hops = Hops::from_slice(route).map_err(|_| RequestError::BadRoute)?;
-        if hops.iter().any(|&p| p > USB_PORT) {
+        if hops.iter().any(|&p| p as usize >= UART_PORTS) {
             return Err(RequestError::BadRoute);
         }
         let tag = self.next_tag;

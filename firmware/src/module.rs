@@ -207,6 +207,9 @@ struct Node {
     state: StoredState,
     tx: [TxQueue; PORT_COUNT],
     neighbours: [Option<(Neighbour, u64)>; UART_PORTS],
+    /// A frame came in on the USB port since the start: this module is the relay, and its USB
+    /// port leads to the computer.
+    usb_seen: bool,
     next_hello_us: u64,
     scanner: Scanner,
     sensor: Sensor,
@@ -359,6 +362,7 @@ impl Node {
             state: StoredState::DEFAULT,
             tx: [const { TxQueue::new() }; PORT_COUNT],
             neighbours: [None; UART_PORTS],
+            usb_seen: false,
             next_hello_us: 0,
             scanner: Scanner::new(s.settle_us, s.oversample, s.scan_period_us, 0),
             sensor: Sensor::new(config.bands),
@@ -391,6 +395,7 @@ impl Node {
             q.clear();
         }
         self.neighbours = [None; UART_PORTS];
+        self.usb_seen = false;
         self.next_hello_us = now_us;
         self.scanner = Scanner::new(s.settle_us, s.oversample, s.scan_period_us, now_us);
         self.sensor = Sensor::new(config.bands);
@@ -415,6 +420,7 @@ impl Node {
         match PacketRef::parse(body) {
             Ok(p) => {
                 self.stats.frames_in += 1;
+                self.usb_seen |= port == USB_PORT;
                 self.handle(port, p, now_us);
             }
             Err(e) => self.bad_frame(e),
@@ -587,8 +593,10 @@ impl Node {
         }
     }
 
+    /// Whether `port` leads somewhere: a UART port with a known neighbour, the USB port once
+    /// the computer has been heard on it.
     fn link_up(&self, port: u8) -> bool {
-        port == USB_PORT
+        (port == USB_PORT && self.usb_seen)
             || self
                 .neighbours
                 .get(port as usize)

@@ -142,7 +142,8 @@ fn unanswered_commands_are_retried_then_reported_failed() {
     assert_eq!(r.in_flight(), 0);
 }
 
-/// A module whose four UART links are up (it heard a hello on each), its output drained.
+/// A module whose four UART links are up (it heard a hello on each) and whose USB port leads to
+/// the computer (a frame came in on it: it is the relay), its output drained.
 fn linked_module() -> meshtwin_firmware::Module {
     use meshtwin_firmware::{Module, ModuleConfig, encode_frame};
     let mut m = Module::new(
@@ -161,6 +162,14 @@ fn linked_module() -> meshtwin_firmware::Module {
         }));
         m.receive(p, &h, 0);
     }
+    let identify = Packet::Routed(Routed {
+        tag: 1,
+        hop: 0,
+        route: Hops::new(),
+        ret: Hops::new(),
+        message: Message::Identify,
+    });
+    m.receive(USB_PORT, &encode_frame(&identify), 0);
     let mut buf = [0u8; 256];
     for p in 0..PORT_COUNT as u8 {
         while m.pop_tx(p, &mut buf) != 0 {}
@@ -239,4 +248,39 @@ fn the_longest_route_the_requester_takes_is_answered() {
         mesh.host.send(&longer, Message::Identify, mesh.now_us),
         Err(RequestError::BadRoute)
     );
+}
+
+#[test]
+fn a_route_out_of_the_usb_port_of_a_module_that_is_not_the_relay_returns_a_route_error() {
+    // 0 --(0,1)-- 1 ; only module 0 is on USB. Framed by hand: the Requester refuses it.
+    let mut mesh = InstantMesh::new(&[10, 11], &[((0, 0), (1, 1))], 0);
+    assert_eq!(
+        mesh.host.send(&[0, USB_PORT, 2], Message::Identify, 0),
+        Err(meshtwin_firmware::host::RequestError::BadRoute)
+    );
+    let command = Packet::Routed(Routed {
+        tag: 77,
+        hop: 0,
+        route: Hops::from_slice(&[0, USB_PORT, 2]).unwrap(),
+        ret: Hops::new(),
+        message: Message::Identify,
+    });
+    let frame = meshtwin_firmware::encode_frame(&command);
+    let now = mesh.now_us;
+    mesh.modules[0].receive(USB_PORT, &frame, now);
+    mesh.settle();
+    let reply = mesh.events.iter().find_map(|e| match e {
+        Event::Stray(Packet::Routed(r)) if r.tag == 77 => Some(r.message),
+        _ => None,
+    });
+    assert_eq!(
+        reply,
+        Some(Message::RouteError {
+            id: 11,
+            hop: 1,
+            port: USB_PORT,
+            code: RouteErrorCode::NoLink
+        })
+    );
+    assert_eq!(mesh.modules[1].tx_len(USB_PORT), 0);
 }
