@@ -64,6 +64,11 @@ pub fn classify_probe(pull_down: u16, pull_up: u16) -> ProbeState {
     if pull_up.saturating_sub(pull_down) > FLOAT_THRESHOLD {
         return ProbeState::Floating;
     }
+    if pull_down.saturating_sub(pull_up) > FLOAT_THRESHOLD {
+        // Higher pulled down than up: neither a pad (both at its node) nor floating (following
+        // the pulls), so no node either, whatever the mean.
+        return ProbeState::Unclear;
+    }
     let mean = (pull_down as u32 + pull_up as u32) / 2;
     let k = (mean * LADDER_RESISTORS + ADC_MAX as u32 / 2) / ADC_MAX as u32;
     if k >= PADS {
@@ -160,5 +165,18 @@ mod tests {
             decode_cell(ProbeState::Floating, ProbeState::Floating),
             Err(BandStatus::Floating)
         );
+    }
+
+    #[test]
+    fn a_probe_reading_higher_pulled_down_than_pulled_up_is_no_node() {
+        // Mean 2128 = node 13, but a pad holds both readings at its node and a floating probe
+        // follows the pulls: this order is a fault (a stuck input, crossed pulls).
+        assert_eq!(classify_probe(4095, 161), ProbeState::Unclear);
+        assert_eq!(
+            decode_cell(classify_probe(4095, 161), classify_probe(2129, 2129)),
+            Err(BandStatus::Inconsistent)
+        );
+        // Noise in either direction within the threshold still reads the node.
+        assert_eq!(classify_probe(2140, 2120), ProbeState::Node(13));
     }
 }
