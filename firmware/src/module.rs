@@ -744,8 +744,13 @@ impl Node {
                         } else {
                             band as usize..band as usize + 1
                         };
+                        // Every band named must read; `ff` names the fitted ones (at least one).
+                        let fitted = |b: usize| self.config.bands & (1 << b) != 0;
+                        if band == 0xFF && !bands.clone().any(fitted) {
+                            return nack(NackCode::SensorFault);
+                        }
                         for b in bands.clone() {
-                            if self.config.bands & (1 << b) != 0
+                            if (band != 0xFF || fitted(b))
                                 && self.sensor.reading(b, now_us, stale).status != BandStatus::Ok
                             {
                                 return nack(NackCode::SensorFault);

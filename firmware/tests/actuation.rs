@@ -405,3 +405,30 @@ fn an_extreme_calibration_offset_reads_and_drives_without_overflow() {
         command(&mut rig, &mut host, Message::Stop);
     }
 }
+
+#[test]
+fn zeroing_a_band_that_is_not_fitted_is_refused() {
+    let cfg = ModuleConfig {
+        id: 6,
+        kind: ModuleKind::Sensing,
+        bands: 0b0011,
+    };
+    let mut rig = Rig::new(cfg, 41_000.0, 2);
+    rig.run_until(20_000);
+    let mut host = Requester::new(RequesterConfig::default());
+    let zero = |band| Message::Calibrate(CalibrateOp::ZeroAt { band, extension: 0 });
+    assert_eq!(
+        command(&mut rig, &mut host, zero(2)),
+        Message::Nack {
+            id: 6,
+            command: mtype::CALIBRATE,
+            code: NackCode::SensorFault
+        }
+    );
+    assert!(rig.flash.is_none(), "nothing to store");
+    // All fitted bands: 0 and 1 zeroed, 2 and 3 left alone.
+    let Message::Calibration { bands, .. } = command(&mut rig, &mut host, zero(0xFF)) else {
+        panic!()
+    };
+    assert_eq!(bands.map(|b| b.offset_um), [41_000, 41_000, 0, 0]);
+}
