@@ -287,14 +287,14 @@ impl Requester {
 }
 
 #[cfg(feature = "std")]
-pub use map::{Enumerator, MappedModule, MeshMap};
+pub use map::{Enumerator, MapProblem, MappedModule, MeshMap};
 
 #[cfg(feature = "std")]
 mod map {
     use std::collections::{BTreeMap, BTreeSet, VecDeque};
     use std::vec::Vec;
 
-    use crate::packet::{Hops, MAX_ROUTE, NeighbourTable};
+    use crate::packet::{Hops, MAX_ROUTE, Neighbour, NeighbourTable};
 
     /// One module as seen from the relay.
     #[derive(Debug, Clone, PartialEq, Eq)]
@@ -307,6 +307,40 @@ mod map {
         pub parent: Option<u64>,
         /// The module's neighbour table.
         pub neighbours: NeighbourTable,
+    }
+
+    /// Something the neighbour tables a map was built from say that does not fit together.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+    pub enum MapProblem {
+        /// A module's table names a neighbour on one of its ports, but that neighbour's table
+        /// has something else (or nothing) on the far port: a stale table, a neighbour lying
+        /// about its port, or two modules with one ID.
+        #[error(
+            "module {near_id:#018x} port {near_port} lists module {far_id:#018x} port {far_port}, whose table has {far_says:?} there",
+            near_id = near.0, near_port = near.1, far_id = far.0, far_port = far.1
+        )]
+        OneSided {
+            /// Module and port whose table makes the claim.
+            near: (u64, u8),
+            /// Module and port it names.
+            far: (u64, u8),
+            /// What the far module's table has on that port.
+            far_says: Option<Neighbour>,
+        },
+        /// A module the map reaches sent no table: whatever lies beyond it is not mapped (for
+        /// the relay: nothing is).
+        #[error("module {id:#018x} is reached but sent no neighbour table")]
+        NoTable {
+            /// Module ID.
+            id: u64,
+        },
+        /// A table from a module the map does not reach from the relay: a part of the mesh cut
+        /// off, or a module that is not in it.
+        #[error("module {id:#018x} sent a neighbour table but is not reached from the relay")]
+        Unreached {
+            /// Module ID.
+            id: u64,
+        },
     }
 
     /// The mesh topology the computer built from neighbour tables.
@@ -362,6 +396,49 @@ mod map {
                 }
             }
             map
+        }
+
+        /// What in `tables` (those the map was built from) does not fit together: the relay's
+        /// missing table first, then per module in ID order a missing table and the ports
+        /// whose far module's table disagrees, then tables of modules not reached. Empty when
+        /// every link is listed the same from both ends and every table is used.
+        pub fn problems(&self, tables: &BTreeMap<u64, NeighbourTable>) -> Vec<MapProblem> {
+            let mut out = Vec::new();
+            if !tables.contains_key(&self.relay) {
+                out.push(MapProblem::NoTable { id: self.relay });
+            }
+            for (&id, m) in &self.modules {
+                if !tables.contains_key(&id) {
+                    if id != self.relay {
+                        out.push(MapProblem::NoTable { id });
+                    }
+                    continue;
+                }
+                for (port, n) in m.neighbours.ports.iter().enumerate() {
+                    let Some(n) = n else { continue };
+                    let Some(far) = tables.get(&n.id) else {
+                        continue;
+                    };
+                    let far_says = far.ports.get(n.port as usize).copied().flatten();
+                    let back = Neighbour {
+                        id,
+                        port: port as u8,
+                    };
+                    if far_says != Some(back) {
+                        out.push(MapProblem::OneSided {
+                            near: (id, port as u8),
+                            far: (n.id, n.port),
+                            far_says,
+                        });
+                    }
+                }
+            }
+            for &id in tables.keys() {
+                if !self.modules.contains_key(&id) {
+                    out.push(MapProblem::Unreached { id });
+                }
+            }
+            out
         }
 
         /// Links (module, port) -> (module, port), each listed from both ends.

@@ -63,6 +63,7 @@ fn a_sweep_collects_every_module_once_and_rebuilds_the_topology() {
         .collect();
     let map = MeshMap::build(ids[0], &tables);
     assert_eq!(map.modules.len(), n);
+    assert_eq!(map.problems(&tables), vec![]);
     let mut links: BTreeSet<_> = map.links().into_iter().collect();
     for &((a, pa), (b, pb)) in &cables {
         assert!(links.remove(&((ids[a], pa), (ids[b], pb))));
