@@ -255,24 +255,28 @@ impl Requester {
             self.sweep = None;
             return Some(Event::SweepTimedOut { sweep });
         }
-        let i = self.pending.iter().position(|q| now_us >= q.due_us)?;
-        if self.pending[i].attempts > self.config.retries {
-            let q = self.pending.swap_remove(i);
-            return Some(Event::Failed {
-                tag: q.tag,
-                route: q.route,
-            });
+        // Each turn moves one due command's time past `now_us` (at least 1 us on, whatever
+        // the timeout), so this ends after at most WINDOW turns.
+        loop {
+            let i = self.pending.iter().position(|q| now_us >= q.due_us)?;
+            if self.pending[i].attempts > self.config.retries {
+                let q = self.pending.swap_remove(i);
+                return Some(Event::Failed {
+                    tag: q.tag,
+                    route: q.route,
+                });
+            }
+            let q = &self.pending[i];
+            let p = Self::command_packet(q.tag, &q.route, q.message);
+            if self.queue(&p).is_ok() {
+                let q = &mut self.pending[i];
+                q.attempts += 1;
+                q.due_us = now_us + self.config.timeout_us.max(1);
+            } else {
+                // Output full: try again a quarter timeout later, not counted as an attempt.
+                self.pending[i].due_us = now_us + (self.config.timeout_us / 4).max(1);
+            }
         }
-        let q = &self.pending[i];
-        let p = Self::command_packet(q.tag, &q.route, q.message);
-        if self.queue(&p).is_ok() {
-            let q = &mut self.pending[i];
-            q.attempts += 1;
-            q.due_us = now_us + self.config.timeout_us;
-        } else {
-            self.pending[i].due_us = now_us + self.config.timeout_us / 4;
-        }
-        self.poll(now_us)
     }
 
     /// Earliest time [`Requester::poll`] has work, if any.

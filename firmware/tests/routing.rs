@@ -284,3 +284,42 @@ fn a_route_out_of_the_usb_port_of_a_module_that_is_not_the_relay_returns_a_route
     );
     assert_eq!(mesh.modules[1].tx_len(USB_PORT), 0);
 }
+
+#[test]
+fn retries_due_while_the_output_is_full_wait_even_with_a_zero_timeout() {
+    use meshtwin_firmware::host::{RequestError, Requester, RequesterConfig};
+    let mut r = Requester::new(RequesterConfig {
+        timeout_us: 0,
+        retries: 2,
+        sweep_slack_us: 0,
+    });
+    let tag = r.send(&[1], Message::ReadLengths, 0).unwrap();
+    // Nobody drains the output: sweeps fill it until it refuses more.
+    let mut filled = false;
+    for _ in 0..10_000 {
+        if r.sweep(Query::Lengths, 1, 0, 0) == Err(RequestError::Busy) {
+            filled = true;
+            break;
+        }
+    }
+    assert!(filled);
+    // The retry cannot be queued: poll returns (no event yet) instead of retrying at once for
+    // ever, and the command is still in flight.
+    let mut events = Vec::new();
+    while let Some(e) = r.poll(10) {
+        events.push(e);
+        assert!(events.len() < 100, "{events:?}");
+    }
+    assert_eq!(r.in_flight(), 1);
+    assert!(r.next_deadline_us().is_some_and(|t| t > 10));
+    // Drained, the retries go out and the command fails after them.
+    let mut buf = [0u8; 16 * 1024];
+    while r.pop_tx(&mut buf) != 0 {}
+    let mut failed = false;
+    for now in 11..100 {
+        while let Some(e) = r.poll(now) {
+            failed |= matches!(e, Event::Failed { tag: t, .. } if t == tag);
+        }
+    }
+    assert!(failed);
+}
