@@ -56,7 +56,14 @@ pub fn documented() -> Vec<(&'static str, Packet)> {
         port: 1,
     });
     std::vec![
-        ("hello", Packet::Hello(Hello { id, port: 2 })),
+        (
+            "hello",
+            Packet::Hello(Hello {
+                id,
+                port: 2,
+                answer: false,
+            }),
+        ),
         (
             "identify-request",
             routed(7, 0, &[1, 0], &[], Message::Identify)

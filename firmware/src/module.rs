@@ -573,6 +573,10 @@ impl Node {
         let n = Hello {
             id: self.config.id,
             port,
+            answer: self
+                .neighbours
+                .get(port as usize)
+                .is_some_and(|n| n.is_none()),
         }
         .encode(&mut b)
         .unwrap_or(0);
@@ -613,8 +617,11 @@ impl Node {
                     };
                     let known = self.neighbours[port as usize].map(|(k, _)| k);
                     self.neighbours[port as usize] = Some((n, now_us));
-                    if known != Some(n) {
-                        // Answer at once so the far side learns this link without waiting a period.
+                    if known != Some(n) || h.answer {
+                        // Answer at once so the far side learns this link without waiting a
+                        // period: a new link here, or the far side asks (it restarted and
+                        // knows nothing on its port while this side's entry is unchanged).
+                        // The answer does not ask back: this side now knows the port.
                         self.send_hello(port);
                     }
                 }
@@ -1093,6 +1100,7 @@ mod tests {
             let h = encode_frame(&Packet::Hello(Hello {
                 id: 0x10 + p as u64,
                 port: 0,
+                answer: false,
             }));
             m.receive(p, &h, 0);
         }
@@ -1191,7 +1199,11 @@ mod tests {
             }
         }
         assert!(m.next_deadline_us() > 20);
-        let hello = crate::frame::encode_frame(&Packet::Hello(Hello { id: 0x78, port: 0 }));
+        let hello = crate::frame::encode_frame(&Packet::Hello(Hello {
+            id: 0x78,
+            port: 0,
+            answer: true,
+        }));
         assert_eq!(m.tx_len(0), hello.len(), "one hello on port 0");
     }
 }

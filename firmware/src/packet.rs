@@ -193,7 +193,13 @@ pub struct Hello {
     pub id: u64,
     /// Sender's port number (0..=3) this frame left from.
     pub port: u8,
+    /// The sender knows no neighbour on that port (it has just started, or the link is new):
+    /// the receiver answers with its own hello at once. Bit 7 of the port byte on the wire.
+    pub answer: bool,
 }
+
+/// Bit of a hello's port byte that carries [`Hello::answer`].
+pub const HELLO_ANSWER: u8 = 0x80;
 
 /// Kind of T-Module.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -899,7 +905,7 @@ impl Hello {
         w.u8(PROTOCOL_VERSION)?;
         w.u8(ptype::HELLO)?;
         w.u64(self.id)?;
-        w.u8(self.port)?;
+        w.u8(self.port | if self.answer { HELLO_ANSWER } else { 0 })?;
         Ok(w.len())
     }
 }
@@ -1163,8 +1169,16 @@ impl<'a> PacketRef<'a> {
             }
             ptype::HELLO => {
                 let id = r.u64("module id")?;
-                let port = read_port(&mut r, "hello port", false)?;
-                Self::Hello(Hello { id, port })
+                let b = r.u8("hello port")?;
+                let port = b & !HELLO_ANSWER;
+                if port as usize >= UART_PORTS {
+                    return Err(r.invalid("hello port", 1, b));
+                }
+                Self::Hello(Hello {
+                    id,
+                    port,
+                    answer: b & HELLO_ANSWER != 0,
+                })
             }
             v => return Err(r.invalid("packet type", 1, v)),
         };

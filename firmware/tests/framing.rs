@@ -91,9 +91,13 @@ fn common_frame() -> Packet {
 fn decode_errors_name_the_field_and_offset() {
     // Version 2 is refused.
     let mut body = [0u8; MAX_BODY];
-    let n = Packet::Hello(Hello { id: 1, port: 0 })
-        .encode(&mut body)
-        .unwrap();
+    let n = Packet::Hello(Hello {
+        id: 1,
+        port: 0,
+        answer: false,
+    })
+    .encode(&mut body)
+    .unwrap();
     body[0] = 2;
     assert_eq!(
         Packet::decode(&body[..n]),
@@ -134,9 +138,13 @@ fn decode_errors_name_the_field_and_offset() {
         })
     );
     // Trailing bytes.
-    let n = Packet::Hello(Hello { id: 1, port: 0 })
-        .encode(&mut body)
-        .unwrap();
+    let n = Packet::Hello(Hello {
+        id: 1,
+        port: 0,
+        answer: false,
+    })
+    .encode(&mut body)
+    .unwrap();
     assert_eq!(
         Packet::decode(&body[..n + 1]),
         Err(meshtwin_firmware::DecodeError::Trailing {

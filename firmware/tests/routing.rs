@@ -159,6 +159,7 @@ fn linked_module() -> meshtwin_firmware::Module {
         let h = encode_frame(&Packet::Hello(Hello {
             id: 0x100 + p as u64,
             port: 1,
+            answer: false,
         }));
         m.receive(p, &h, 0);
     }

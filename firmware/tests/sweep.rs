@@ -155,7 +155,11 @@ fn records_lost_to_a_full_buffer_mark_the_sweep_incomplete() {
     // The child on port 0 says hello, then the computer starts a sweep.
     relay.receive(
         0,
-        &encode_frame(&Packet::Hello(Hello { id: 2, port: 1 })),
+        &encode_frame(&Packet::Hello(Hello {
+            id: 2,
+            port: 1,
+            answer: false,
+        })),
         0,
     );
     let req = SweepRequest {
@@ -238,6 +242,7 @@ fn a_sweep_is_not_forwarded_beyond_the_deepest_routable_module_and_says_so() {
             let hello = Hello {
                 id: 2 + p as u64,
                 port: 0,
+                answer: false,
             };
             m.receive(p, &encode_frame(&Packet::Hello(hello)), 0);
         }
@@ -293,6 +298,7 @@ fn a_late_copy_of_an_older_sweep_does_not_displace_the_running_one() {
         let hello = Hello {
             id: 2 + p as u64,
             port: 0,
+            answer: false,
         };
         m.receive(p, &encode_frame(&Packet::Hello(hello)), 0);
     }

@@ -308,13 +308,13 @@ fn a_restarted_relay_forgets_its_state_and_relearns_its_neighbours() {
         after < before,
         "uptime {after} ms after a restart, {before} ms before"
     );
-    // A sweep right after the restart reaches the relay alone.
-    let s = h.sweep(Query::Lengths, 50_000, 2_000, 200_000);
-    assert_eq!(s.records.len(), 1);
-    // The neighbours' next hellos (one period, 500 ms) bring the whole mesh back.
-    h.sim.advance(600_000);
+    // Its first hellos ask its neighbours to answer at once (their entries for it did not
+    // change, so they would otherwise wait for their next period, up to 500 ms): a hello round
+    // trip later the whole mesh is back. (On the board USB enumeration alone takes longer.)
+    h.sim.advance(2_000);
     let s = h.sweep(Query::Lengths, 50_000, 2_000, 200_000);
     assert_eq!(s.records.len(), t.modules.len());
+    assert_eq!(s.last_flags, Some(sweep_flags::LAST));
 }
 
 #[test]

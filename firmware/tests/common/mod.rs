@@ -168,7 +168,11 @@ pub fn message_strategy() -> impl Strategy<Value = Message> {
 
 pub fn packet_strategy() -> impl Strategy<Value = Packet> {
     prop_oneof![
-        (any::<u64>(), 0u8..4).prop_map(|(id, port)| Packet::Hello(Hello { id, port })),
+        (any::<u64>(), 0u8..4, any::<bool>()).prop_map(|(id, port, answer)| Packet::Hello(Hello {
+            id,
+            port,
+            answer
+        })),
         (
             any::<u16>(),
             query_strategy(),
