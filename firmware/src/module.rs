@@ -67,10 +67,30 @@ pub struct Stats {
     pub forwarded: u32,
     /// Frames dropped because an output buffer was full.
     pub tx_dropped: u32,
-    /// Packets dropped for other reasons (replies addressed to a module, hop limit).
+    /// Packets dropped for other reasons (see [`DropReason`]).
     pub dropped: u32,
+    /// Why the last of those was dropped.
+    pub last_drop: Option<DropReason>,
     /// Last decode error seen.
     pub last_error: Option<DecodeError>,
+}
+
+/// Why a valid packet was dropped rather than acted on (counted in [`Stats::dropped`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DropReason {
+    /// A routed packet whose return path is full (128): this module's port cannot be added.
+    ReturnPathFull,
+    /// A routed packet to forward whose body would grow past 512 bytes with the return port.
+    BodyFull,
+    /// A reply (or error) whose route ends at this module: only the computer takes replies.
+    ReplyAtModule,
+    /// The answer to a command does not fit a body along its return path.
+    AnswerTooLong,
+    /// A sweep request older than the running sweep (abandoned by the computer).
+    OlderSweep,
+    /// A sweep reply for no running sweep, another sweep or query, from the parent or USB, or
+    /// from a port not waited on (declined, done, or never asked).
+    StraySweepReply,
 }
 
 /// Static description of one T-Module.
@@ -377,6 +397,7 @@ impl Node {
                 forwarded: 0,
                 tx_dropped: 0,
                 dropped: 0,
+                last_drop: None,
                 last_error: None,
             },
             started_us: 0,
@@ -409,6 +430,11 @@ impl Node {
         self.stats = Stats::default();
         self.started_us = now_us;
         self.apply_settings();
+    }
+
+    fn drop_packet(&mut self, reason: DropReason) {
+        self.stats.dropped += 1;
+        self.stats.last_drop = Some(reason);
     }
 
     fn bad_frame(&mut self, e: DecodeError) {
@@ -635,7 +661,7 @@ impl Node {
     fn on_routed(&mut self, port: u8, r: &RoutedRef<'_>, now_us: u64) {
         // The return path must take `port`.
         if r.ret.len() >= MAX_HOPS {
-            self.stats.dropped += 1;
+            self.drop_packet(DropReason::ReturnPathFull);
             return;
         }
         if (r.hop as usize) < r.route.len() {
@@ -656,7 +682,7 @@ impl Node {
             let len = head.len() + r.route.len() + 1 + r.ret.len() + 1 + r.message_bytes.len();
             if len > MAX_BODY {
                 // No room for the return path's new byte.
-                self.stats.dropped += 1;
+                self.drop_packet(DropReason::BodyFull);
                 return;
             }
             self.stats.forwarded += 1;
@@ -668,7 +694,7 @@ impl Node {
             return;
         }
         if !r.message.is_request() {
-            self.stats.dropped += 1;
+            self.drop_packet(DropReason::ReplyAtModule);
             return;
         }
         let answer = self.execute(r.message, now_us);
@@ -691,7 +717,7 @@ impl Node {
             &[],
             message,
         ) else {
-            self.stats.dropped += 1;
+            self.drop_packet(DropReason::AnswerTooLong);
             return;
         };
         let Node {
@@ -863,7 +889,7 @@ impl Node {
             // copies of overlapping sweeps would keep displacing each other around the mesh's
             // cycles. No decline either: its sender gives this port up at its deadline and
             // reports that sweep incomplete.
-            self.stats.dropped += 1;
+            self.drop_packet(DropReason::OlderSweep);
             return;
         }
         // Replaces an expired entry, else the one forgotten first.
@@ -941,22 +967,19 @@ impl Node {
     }
 
     fn on_sweep_reply(&mut self, port: u8, r: &SweepReplyRef<'_>) {
-        let Some(sw) = &mut self.sweep else {
-            return;
-        };
-        if sw.sweep != r.sweep
-            || sw.query != r.query
-            || port == sw.parent
-            || port as usize >= UART_PORTS
-        {
-            self.stats.dropped += 1;
+        let waited = self.sweep.as_ref().is_some_and(|sw| {
+            sw.sweep == r.sweep
+                && sw.query == r.query
+                && port != sw.parent
+                && (port as usize) < UART_PORTS
+                && sw.pending & (1 << port) != 0
+        });
+        if !waited {
+            self.drop_packet(DropReason::StraySweepReply);
             return;
         }
+        let Some(sw) = &mut self.sweep else { return };
         let bit = 1u8 << port;
-        if sw.pending & bit == 0 {
-            self.stats.dropped += 1;
-            return;
-        }
         if r.flags & sweep_flags::DECLINE != 0 {
             sw.pending &= !bit;
         } else {

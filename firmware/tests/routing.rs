@@ -324,3 +324,45 @@ fn retries_due_while_the_output_is_full_wait_even_with_a_zero_timeout() {
     }
     assert!(failed);
 }
+
+#[test]
+fn dropped_packets_are_counted_with_their_reason() {
+    use meshtwin_firmware::encode_frame;
+    use meshtwin_firmware::module::DropReason;
+    let mut m = linked_module();
+    // A reply whose route ends here.
+    let reply = Packet::Routed(Routed {
+        tag: 5,
+        hop: 0,
+        route: Hops::new(),
+        ret: Hops::new(),
+        message: Message::Ack {
+            id: 9,
+            command: mtype::STOP,
+        },
+    });
+    m.receive(0, &encode_frame(&reply), 10);
+    assert_eq!(m.stats().dropped, 1);
+    assert_eq!(m.stats().last_drop, Some(DropReason::ReplyAtModule));
+    // A sweep reply while no sweep runs.
+    let batch = Packet::SweepReply(SweepReply {
+        sweep: 4,
+        query: Query::Identity,
+        flags: sweep_flags::LAST,
+        records: heapless::Vec::new(),
+    });
+    m.receive(1, &encode_frame(&batch), 20);
+    assert_eq!(m.stats().dropped, 2);
+    assert_eq!(m.stats().last_drop, Some(DropReason::StraySweepReply));
+    // A full return path.
+    let full = Packet::Routed(Routed {
+        tag: 6,
+        hop: 0,
+        route: Hops::from_slice(&[1]).unwrap(),
+        ret: Hops::from_slice(&[2; MAX_HOPS]).unwrap(),
+        message: Message::Identify,
+    });
+    m.receive(0, &encode_frame(&full), 30);
+    assert_eq!(m.stats().dropped, 3);
+    assert_eq!(m.stats().last_drop, Some(DropReason::ReturnPathFull));
+}
