@@ -28,7 +28,14 @@ pub struct ControlParams {
     pub jump_speed_factor: u32,
     /// See `jump_speed_factor`, micrometres.
     pub jump_margin_um: i32,
+    /// A driven band whose reading has not moved by [`STALL_PROGRESS_UM`] for this long (or
+    /// for three times the time that takes at the rate limit, if longer) is stalled,
+    /// microseconds.
+    pub stall_us: u64,
 }
+
+/// Movement of the reading that counts as progress against a stall: one ladder cell.
+pub const STALL_PROGRESS_UM: i32 = crate::ladder::CELL_UM;
 
 impl Default for ControlParams {
     fn default() -> Self {
@@ -47,7 +54,15 @@ impl ControlParams {
         stale_us: 20_000,
         jump_speed_factor: 4,
         jump_margin_um: 4_000,
+        stall_us: 1_000_000,
     };
+
+    /// Time without progress after which a driven band is stalled, microseconds.
+    pub fn stall_window_us(&self) -> u64 {
+        let cell_time =
+            3 * STALL_PROGRESS_UM as u64 * 1_000_000 / self.max_speed_um_s.max(1) as u64;
+        self.stall_us.max(cell_time)
+    }
 }
 
 /// Why a controller stopped its motor on its own.
@@ -61,6 +76,8 @@ pub enum ControlFault {
     Stale,
     /// The target was not reached in time.
     Timeout,
+    /// Driven, the reading did not move (a jammed band or a dead motor).
+    Stall,
 }
 
 /// State of a band controller.
@@ -87,6 +104,8 @@ pub struct BandController {
     deadline_us: u64,
     last: Option<(i32, u64)>,
     last_update_us: Option<u64>,
+    /// Reading and time of the last progress while driving (stall detection).
+    progress: Option<(i32, u64)>,
     duty: i16,
 }
 
@@ -101,6 +120,7 @@ impl BandController {
             deadline_us: 0,
             last: None,
             last_update_us: None,
+            progress: None,
             duty: 0,
         }
     }
@@ -127,6 +147,7 @@ impl BandController {
         self.deadline_us = now_us + timeout_us;
         self.last = None;
         self.last_update_us = Some(now_us);
+        self.progress = None;
         self.state = ControlState::Driving;
     }
 
@@ -209,6 +230,7 @@ impl BandController {
         let deadband = self.params.deadband_um as i64;
         let err_target = self.target_um as i64 - extension_um as i64;
         if err_target.abs() <= deadband {
+            self.progress = None;
             self.state = ControlState::Holding;
             self.setpoint_um = self.target_um;
             self.duty = 0;
@@ -225,6 +247,21 @@ impl BandController {
         }
         if now_us > self.deadline_us {
             return self.fault(ControlFault::Timeout);
+        }
+        match self.progress {
+            Some((mark, _))
+                if (extension_um as i64 - mark as i64).abs() >= STALL_PROGRESS_UM as i64 =>
+            {
+                self.progress = Some((extension_um, reading.scanned_us));
+            }
+            Some((_, since))
+                if self.duty != 0
+                    && reading.scanned_us.saturating_sub(since) > self.params.stall_window_us() =>
+            {
+                return self.fault(ControlFault::Stall);
+            }
+            Some(_) => {}
+            None => self.progress = Some((extension_um, reading.scanned_us)),
         }
         let err = self.setpoint_um as i64 - extension_um as i64;
         let raw = err * self.params.gain_per_mille as i64 / 1000;

@@ -432,3 +432,27 @@ fn zeroing_a_band_that_is_not_fitted_is_refused() {
     };
     assert_eq!(bands.map(|b| b.offset_um), [41_000, 41_000, 0, 0]);
 }
+
+#[test]
+fn a_stalled_band_is_stopped_before_its_timeout() {
+    let mut rig = actuated_rig();
+    let mut host = Requester::new(RequesterConfig::default());
+    let t = Targets {
+        mask: 1,
+        extension: [15_000, 0, 0, 0],
+        timeout_ms: 20_000,
+    };
+    command(&mut rig, &mut host, Message::SetTargets(t));
+    rig.run_until(rig.now_us + 200_000);
+    assert_ne!(rig.motor[0], 0);
+    // The band jams where it is: the motor drives, the reading stays.
+    let jammed = rig.position(0);
+    rig.positions_um = [jammed; BANDS];
+    rig.actuators = None;
+    rig.run_until(rig.now_us + 3_000_000);
+    assert_eq!(
+        rig.module.control_states()[0],
+        ControlState::Stopped(ControlFault::Stall)
+    );
+    assert_eq!(rig.motor[0], 0);
+}
