@@ -71,7 +71,10 @@ pub enum Event {
         /// Route the command took.
         route: Hops,
     },
-    /// Records of the running sweep; the last batch has [`sweep_flags::LAST`].
+    /// Records of the running sweep; the last batch has [`sweep_flags::LAST`]. A decline from
+    /// the relay (it joined a sweep of that number recently, e.g. before this program
+    /// restarted) reads nothing: it comes as the last batch with [`sweep_flags::DECLINE`] and
+    /// [`sweep_flags::INCOMPLETE`], so it never looks like a complete sweep.
     SweepBatch(SweepReply),
     /// The running sweep did not finish in its budget plus slack.
     SweepTimedOut {
@@ -237,9 +240,12 @@ impl Requester {
                     None => Some(Event::Stray(Packet::Routed(r))),
                 }
             }
-            Packet::SweepReply(s) if self.sweep.is_some_and(|(n, _)| n == s.sweep) => {
+            Packet::SweepReply(mut s) if self.sweep.is_some_and(|(n, _)| n == s.sweep) => {
                 if s.flags & sweep_flags::LAST != 0 {
                     self.sweep = None;
+                }
+                if s.flags & sweep_flags::DECLINE != 0 {
+                    s.flags |= sweep_flags::INCOMPLETE;
                 }
                 Some(Event::SweepBatch(s))
             }

@@ -337,3 +337,23 @@ fn a_late_copy_of_an_older_sweep_does_not_displace_the_running_one() {
         .collect();
     assert_eq!(replies, vec![(10, sweep_flags::LAST, 1)]);
 }
+
+#[test]
+fn a_sweep_number_the_relay_declines_ends_the_sweep_incomplete() {
+    use meshtwin_firmware::host::{Requester, RequesterConfig};
+    let n = 6;
+    let ids: Vec<u64> = (0..n as u64).map(|i| 0xC000 + i).collect();
+    let mut mesh = InstantMesh::new(&ids, &ring_with_chords(n), 0);
+    let (records, flags, _) = run_sweep(&mut mesh, Query::Identity);
+    assert_eq!((records.len(), flags), (n, sweep_flags::LAST));
+    // The computer's program restarts at once and numbers its sweeps from 1 again: within
+    // the relay's memory of sweep 1, so the relay declines it and nothing is read.
+    mesh.host = Requester::new(RequesterConfig::default());
+    let (records, flags, _) = run_sweep(&mut mesh, Query::Identity);
+    assert!(records.is_empty());
+    assert_ne!(flags & sweep_flags::INCOMPLETE, 0, "flags {flags:#04x}");
+    assert_ne!(flags & sweep_flags::DECLINE, 0, "flags {flags:#04x}");
+    // The next number is new to every module.
+    let (records, flags, _) = run_sweep(&mut mesh, Query::Identity);
+    assert_eq!((records.len(), flags), (n, sweep_flags::LAST));
+}
