@@ -20,7 +20,9 @@ pub const FIRMWARE_VERSION: [u8; 2] = [0, 1];
 /// Bytes of output buffered per port (a power of two).
 pub const TX_CAPACITY: usize = 16 * 1024;
 const _: () = assert!(TX_CAPACITY.is_power_of_two());
-/// A neighbour not heard from for this many hello periods is forgotten.
+/// A neighbour not heard from for this many hello periods is forgotten; the hello sent after
+/// one period less asks it to answer, so a live neighbour with a longer hello period of its
+/// own (a configure command) answers in time and is kept.
 pub const NEIGHBOUR_EXPIRY_PERIODS: u64 = 3;
 /// Sweep numbers a module remembers having joined (a later copy of one is declined).
 pub const RECENT_SWEEPS: usize = 4;
@@ -590,19 +592,20 @@ impl Node {
             {
                 self.neighbours[p as usize] = None;
             }
-            self.send_hello(p);
+            // Nothing known on the port, or the neighbour is about to be forgotten: ask.
+            let answer = self.neighbours[p as usize].is_none_or(|(_, seen)| {
+                now_us.saturating_sub(seen) > (NEIGHBOUR_EXPIRY_PERIODS - 1) * period
+            });
+            self.send_hello(p, answer);
         }
     }
 
-    fn send_hello(&mut self, port: u8) {
+    fn send_hello(&mut self, port: u8, answer: bool) {
         let mut b = [0u8; 16];
         let n = Hello {
             id: self.config.id,
             port,
-            answer: self
-                .neighbours
-                .get(port as usize)
-                .is_some_and(|n| n.is_none()),
+            answer,
         }
         .encode(&mut b)
         .unwrap_or(0);
@@ -648,7 +651,7 @@ impl Node {
                         // period: a new link here, or the far side asks (it restarted and
                         // knows nothing on its port while this side's entry is unchanged).
                         // The answer does not ask back: this side now knows the port.
-                        self.send_hello(port);
+                        self.send_hello(port, false);
                     }
                 }
             }

@@ -366,3 +366,85 @@ fn dropped_packets_are_counted_with_their_reason() {
     assert_eq!(m.stats().dropped, 3);
     assert_eq!(m.stats().last_drop, Some(DropReason::ReturnPathFull));
 }
+
+#[test]
+fn a_neighbour_with_a_longer_hello_period_stays_known() {
+    use meshtwin_firmware::calibration::StoredState;
+    use meshtwin_firmware::{Module, ModuleConfig};
+    // 0 --(0,1)-- 1; module 1 is configured for 10 s hellos, module 0 keeps 500 ms.
+    let mut mesh = InstantMesh::new(&[30, 31], &[((0, 0), (1, 1))], 0);
+    let mut slow = StoredState::default();
+    slow.settings.hello_period_ms = 10_000;
+    let cfg = ModuleConfig {
+        id: 31,
+        kind: ModuleKind::Sensing,
+        bands: 0x0F,
+    };
+    mesh.modules[1] = Module::new(cfg, Some(&slow.to_page()), mesh.now_us);
+    let knows =
+        |mesh: &InstantMesh| mesh.modules[0].neighbours().ports[0].is_some_and(|n| n.id == 31);
+    // Past its second hello module 0 has seen the interval and keeps the link.
+    mesh.advance(10_500_000);
+    let mut forgotten = 0;
+    for _ in 0..250 {
+        mesh.advance(100_000);
+        forgotten += usize::from(!knows(&mesh));
+    }
+    assert_eq!(
+        forgotten, 0,
+        "forgotten in {forgotten} of 250 samples over 25 s"
+    );
+}
+
+#[test]
+fn a_silent_neighbour_is_asked_before_it_is_forgotten() {
+    use meshtwin_firmware::frame::FrameDecoder;
+    use meshtwin_firmware::module::NEIGHBOUR_EXPIRY_PERIODS;
+    use meshtwin_firmware::{Module, ModuleConfig};
+    let cfg = ModuleConfig {
+        id: 40,
+        kind: ModuleKind::Sensing,
+        bands: 0x0F,
+    };
+    let period = 500_000u64;
+    let hello_from_41 = meshtwin_firmware::encode_frame(&Packet::Hello(Hello {
+        id: 41,
+        port: 1,
+        answer: false,
+    }));
+    for answers in [false, true] {
+        let mut m = Module::new(cfg, None, 0);
+        m.receive(0, &hello_from_41, 0);
+        let mut buf = vec![0u8; 4096];
+        let mut asked_while_known = false;
+        let mut t = 0;
+        while t <= (NEIGHBOUR_EXPIRY_PERIODS + 2) * period {
+            while let Some(a) = m.poll(t) {
+                if a == meshtwin_firmware::Action::SampleAdc {
+                    m.adc_sample(0, 4095);
+                }
+            }
+            let n = m.pop_tx(0, &mut buf);
+            let mut d = FrameDecoder::new();
+            let asks = buf[..n]
+                .iter()
+                .filter_map(|&b| d.push(b).and_then(Result::ok))
+                .any(|p| matches!(p, Packet::Hello(h) if h.answer));
+            let known = m.neighbours().ports[0].is_some();
+            if asks && known {
+                asked_while_known = true;
+                if answers {
+                    // A live neighbour with a longer hello period answers the question.
+                    m.receive(0, &hello_from_41, t);
+                }
+            }
+            t += 10_000;
+        }
+        assert!(asked_while_known, "never asked before forgetting");
+        assert_eq!(
+            m.neighbours().ports[0].is_some(),
+            answers,
+            "answers: {answers}"
+        );
+    }
+}
