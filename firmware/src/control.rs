@@ -78,6 +78,8 @@ pub enum ControlFault {
     Timeout,
     /// Driven, the reading did not move (a jammed band or a dead motor).
     Stall,
+    /// Driven, the reading moved away from the target (a motor wired the wrong way round).
+    WrongWay,
 }
 
 /// State of a band controller.
@@ -248,19 +250,21 @@ impl BandController {
         if now_us > self.deadline_us {
             return self.fault(ControlFault::Timeout);
         }
+        // Progress: movement toward the target since the last mark, one cell at a time.
         match self.progress {
-            Some((mark, _))
-                if (extension_um as i64 - mark as i64).abs() >= STALL_PROGRESS_UM as i64 =>
-            {
-                self.progress = Some((extension_um, reading.scanned_us));
+            Some((mark, since)) => {
+                let toward = (self.target_um as i64 - mark as i64).signum();
+                let moved = (extension_um as i64 - mark as i64) * toward;
+                if moved >= STALL_PROGRESS_UM as i64 {
+                    self.progress = Some((extension_um, reading.scanned_us));
+                } else if moved <= -2 * STALL_PROGRESS_UM as i64 {
+                    return self.fault(ControlFault::WrongWay);
+                } else if self.duty != 0
+                    && reading.scanned_us.saturating_sub(since) > self.params.stall_window_us()
+                {
+                    return self.fault(ControlFault::Stall);
+                }
             }
-            Some((_, since))
-                if self.duty != 0
-                    && reading.scanned_us.saturating_sub(since) > self.params.stall_window_us() =>
-            {
-                return self.fault(ControlFault::Stall);
-            }
-            Some(_) => {}
             None => self.progress = Some((extension_um, reading.scanned_us)),
         }
         let err = self.setpoint_um as i64 - extension_um as i64;

@@ -105,6 +105,8 @@ pub struct Rig {
     pub noise_counts: f64,
     /// Last duty commanded per band.
     pub motor: [i16; BANDS],
+    /// Motors wired the wrong way round: positive duty retracts.
+    pub reversed: [bool; BANDS],
     /// Last page written to flash.
     pub flash: Option<[u8; PAGE_SIZE]>,
     /// Largest jump of the switch select lines while sampling (sanity of the sequence).
@@ -124,6 +126,7 @@ impl Rig {
             detached: [false; BANDS],
             noise_counts: 0.0,
             motor: [0; BANDS],
+            reversed: [false; BANDS],
             flash: None,
             samples: 0,
             switch: (0, Pull::Down),
@@ -176,7 +179,8 @@ impl Rig {
             let dt = (next - self.now_us) as f64 * 1e-6;
             if let Some(acts) = &mut self.actuators {
                 for (b, a) in acts.iter_mut().enumerate() {
-                    a.step(self.motor[b], dt);
+                    let d = self.motor[b];
+                    a.step(if self.reversed[b] { -d } else { d }, dt);
                 }
             }
             self.now_us = next;

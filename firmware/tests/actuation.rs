@@ -456,3 +456,28 @@ fn a_stalled_band_is_stopped_before_its_timeout() {
     );
     assert_eq!(rig.motor[0], 0);
 }
+
+#[test]
+fn a_motor_that_drives_the_wrong_way_is_stopped_within_two_cells() {
+    let mut rig = actuated_rig();
+    rig.reversed[0] = true;
+    let mut host = Requester::new(RequesterConfig::default());
+    let start = rig.position(0);
+    let t = Targets {
+        mask: 1,
+        extension: [15_000, 0, 0, 0],
+        timeout_ms: 20_000,
+    };
+    command(&mut rig, &mut host, Message::SetTargets(t));
+    rig.run_until(rig.now_us + 2_000_000);
+    assert_eq!(
+        rig.module.control_states()[0],
+        ControlState::Stopped(ControlFault::WrongWay)
+    );
+    assert_eq!(rig.motor[0], 0);
+    assert!(
+        start - rig.position(0) < 8_000.0,
+        "ran {} um the wrong way",
+        start - rig.position(0)
+    );
+}
