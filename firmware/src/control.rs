@@ -28,7 +28,14 @@ pub struct ControlParams {
     pub jump_speed_factor: u32,
     /// See `jump_speed_factor`, micrometres.
     pub jump_margin_um: i32,
+    /// A driven band whose reading has not moved by [`STALL_PROGRESS_UM`] for this long (or
+    /// for three times the time that takes at the rate limit, if longer) is stalled,
+    /// microseconds.
+    pub stall_us: u64,
 }
+
+/// Movement of the reading that counts as progress against a stall: one ladder cell.
+pub const STALL_PROGRESS_UM: i32 = crate::ladder::CELL_UM;
 
 impl Default for ControlParams {
     fn default() -> Self {
@@ -47,7 +54,15 @@ impl ControlParams {
         stale_us: 20_000,
         jump_speed_factor: 4,
         jump_margin_um: 4_000,
+        stall_us: 1_000_000,
     };
+
+    /// Time without progress after which a driven band is stalled, microseconds.
+    pub fn stall_window_us(&self) -> u64 {
+        let cell_time =
+            3 * STALL_PROGRESS_UM as u64 * 1_000_000 / self.max_speed_um_s.max(1) as u64;
+        self.stall_us.max(cell_time)
+    }
 }
 
 /// Why a controller stopped its motor on its own.
@@ -61,6 +76,10 @@ pub enum ControlFault {
     Stale,
     /// The target was not reached in time.
     Timeout,
+    /// Driven, the reading did not move (a jammed band or a dead motor).
+    Stall,
+    /// Driven, the reading moved away from the target (a motor wired the wrong way round).
+    WrongWay,
 }
 
 /// State of a band controller.
@@ -87,6 +106,8 @@ pub struct BandController {
     deadline_us: u64,
     last: Option<(i32, u64)>,
     last_update_us: Option<u64>,
+    /// Reading and time of the last progress while driving (stall detection).
+    progress: Option<(i32, u64)>,
     duty: i16,
 }
 
@@ -101,6 +122,7 @@ impl BandController {
             deadline_us: 0,
             last: None,
             last_update_us: None,
+            progress: None,
             duty: 0,
         }
     }
@@ -127,6 +149,7 @@ impl BandController {
         self.deadline_us = now_us + timeout_us;
         self.last = None;
         self.last_update_us = Some(now_us);
+        self.progress = None;
         self.state = ControlState::Driving;
     }
 
@@ -184,7 +207,7 @@ impl BandController {
                     (self.params.max_speed_um_s as u64 * self.params.jump_speed_factor as u64 * dt
                         / 1_000_000) as i64
                         + self.params.jump_margin_um as i64;
-                if ((extension_um - prev) as i64).abs() > allowed {
+                if (extension_um as i64 - prev as i64).abs() > allowed {
                     return self.fault(ControlFault::ImplausibleJump);
                 }
                 dt
@@ -197,20 +220,25 @@ impl BandController {
         self.last = Some((extension_um, reading.scanned_us));
         self.last_update_us = Some(now_us);
 
+        // Differences in i64: a calibrated extension may be anywhere in i32 (an extreme
+        // calibration offset), and so may the setpoint, which starts from it.
         // Rate limit: the setpoint ramps toward the target at the allowed speed.
         let step =
-            (self.params.max_speed_um_s as u64 * dt_us / 1_000_000).min(i32::MAX as u64) as i32;
-        let to_go = self.target_um - self.setpoint_um;
-        self.setpoint_um += to_go.clamp(-step, step);
+            (self.params.max_speed_um_s as u64 * dt_us / 1_000_000).min(i32::MAX as u64) as i64;
+        let to_go = self.target_um as i64 - self.setpoint_um as i64;
+        // Between the setpoint and the target, so within i32.
+        self.setpoint_um = (self.setpoint_um as i64 + to_go.clamp(-step, step)) as i32;
 
-        let err_target = self.target_um - extension_um;
-        if err_target.abs() <= self.params.deadband_um {
+        let deadband = self.params.deadband_um as i64;
+        let err_target = self.target_um as i64 - extension_um as i64;
+        if err_target.abs() <= deadband {
+            self.progress = None;
             self.state = ControlState::Holding;
             self.setpoint_um = self.target_um;
             self.duty = 0;
             return 0;
         }
-        if self.state == ControlState::Holding && err_target.abs() <= 2 * self.params.deadband_um {
+        if self.state == ControlState::Holding && err_target.abs() <= 2 * deadband {
             // Hysteresis around the target: do not hunt within one cell.
             self.duty = 0;
             return 0;
@@ -222,8 +250,25 @@ impl BandController {
         if now_us > self.deadline_us {
             return self.fault(ControlFault::Timeout);
         }
-        let err = self.setpoint_um - extension_um;
-        let raw = err as i64 * self.params.gain_per_mille as i64 / 1000;
+        // Progress: movement toward the target since the last mark, one cell at a time.
+        match self.progress {
+            Some((mark, since)) => {
+                let toward = (self.target_um as i64 - mark as i64).signum();
+                let moved = (extension_um as i64 - mark as i64) * toward;
+                if moved >= STALL_PROGRESS_UM as i64 {
+                    self.progress = Some((extension_um, reading.scanned_us));
+                } else if moved <= -2 * STALL_PROGRESS_UM as i64 {
+                    return self.fault(ControlFault::WrongWay);
+                } else if self.duty != 0
+                    && reading.scanned_us.saturating_sub(since) > self.params.stall_window_us()
+                {
+                    return self.fault(ControlFault::Stall);
+                }
+            }
+            None => self.progress = Some((extension_um, reading.scanned_us)),
+        }
+        let err = self.setpoint_um as i64 - extension_um as i64;
+        let raw = err * self.params.gain_per_mille as i64 / 1000;
         let max = self.params.max_duty.clamp(0, MAX_DUTY) as i64;
         let mut duty = raw.clamp(-max, max) as i16;
         let min = self.params.min_duty.min(self.params.max_duty);

@@ -40,8 +40,9 @@ pub enum RequestError {
     /// [`WINDOW`] commands are already in flight.
     #[error("{WINDOW} commands already in flight")]
     WindowFull,
-    /// The route has more than [`MAX_HOPS`] hops or a port above 4.
-    #[error("route is longer than {MAX_HOPS} hops or names a port above 4")]
+    /// The route has more than [`MAX_ROUTE`] hops (no answer could come back) or names a port
+    /// other than a UART port 0..=3 (port 4, USB, leads only back to the computer).
+    #[error("route is longer than {MAX_ROUTE} hops or names a port other than 0..=3")]
     BadRoute,
     /// The message is a reply, not a command.
     #[error("message type {0:#04x} is not a command")]
@@ -70,7 +71,10 @@ pub enum Event {
         /// Route the command took.
         route: Hops,
     },
-    /// Records of the running sweep; the last batch has [`sweep_flags::LAST`].
+    /// Records of the running sweep; the last batch has [`sweep_flags::LAST`]. A decline from
+    /// the relay (it joined a sweep of that number recently, e.g. before this program
+    /// restarted) reads nothing: it comes as the last batch with [`sweep_flags::DECLINE`] and
+    /// [`sweep_flags::INCOMPLETE`], so it never looks like a complete sweep.
     SweepBatch(SweepReply),
     /// The running sweep did not finish in its budget plus slack.
     SweepTimedOut {
@@ -161,8 +165,11 @@ impl Requester {
         if self.pending.is_full() {
             return Err(RequestError::WindowFull);
         }
+        if route.len() > MAX_ROUTE {
+            return Err(RequestError::BadRoute);
+        }
         let hops = Hops::from_slice(route).map_err(|_| RequestError::BadRoute)?;
-        if hops.iter().any(|&p| p > USB_PORT) {
+        if hops.iter().any(|&p| p as usize >= UART_PORTS) {
             return Err(RequestError::BadRoute);
         }
         let tag = self.next_tag;
@@ -233,9 +240,12 @@ impl Requester {
                     None => Some(Event::Stray(Packet::Routed(r))),
                 }
             }
-            Packet::SweepReply(s) if self.sweep.is_some_and(|(n, _)| n == s.sweep) => {
+            Packet::SweepReply(mut s) if self.sweep.is_some_and(|(n, _)| n == s.sweep) => {
                 if s.flags & sweep_flags::LAST != 0 {
                     self.sweep = None;
+                }
+                if s.flags & sweep_flags::DECLINE != 0 {
+                    s.flags |= sweep_flags::INCOMPLETE;
                 }
                 Some(Event::SweepBatch(s))
             }
@@ -251,24 +261,28 @@ impl Requester {
             self.sweep = None;
             return Some(Event::SweepTimedOut { sweep });
         }
-        let i = self.pending.iter().position(|q| now_us >= q.due_us)?;
-        if self.pending[i].attempts > self.config.retries {
-            let q = self.pending.swap_remove(i);
-            return Some(Event::Failed {
-                tag: q.tag,
-                route: q.route,
-            });
+        // Each turn moves one due command's time past `now_us` (at least 1 us on, whatever
+        // the timeout), so this ends after at most WINDOW turns.
+        loop {
+            let i = self.pending.iter().position(|q| now_us >= q.due_us)?;
+            if self.pending[i].attempts > self.config.retries {
+                let q = self.pending.swap_remove(i);
+                return Some(Event::Failed {
+                    tag: q.tag,
+                    route: q.route,
+                });
+            }
+            let q = &self.pending[i];
+            let p = Self::command_packet(q.tag, &q.route, q.message);
+            if self.queue(&p).is_ok() {
+                let q = &mut self.pending[i];
+                q.attempts += 1;
+                q.due_us = now_us + self.config.timeout_us.max(1);
+            } else {
+                // Output full: try again a quarter timeout later, not counted as an attempt.
+                self.pending[i].due_us = now_us + (self.config.timeout_us / 4).max(1);
+            }
         }
-        let q = &self.pending[i];
-        let p = Self::command_packet(q.tag, &q.route, q.message);
-        if self.queue(&p).is_ok() {
-            let q = &mut self.pending[i];
-            q.attempts += 1;
-            q.due_us = now_us + self.config.timeout_us;
-        } else {
-            self.pending[i].due_us = now_us + self.config.timeout_us / 4;
-        }
-        self.poll(now_us)
     }
 
     /// Earliest time [`Requester::poll`] has work, if any.
@@ -283,14 +297,14 @@ impl Requester {
 }
 
 #[cfg(feature = "std")]
-pub use map::{Enumerator, MappedModule, MeshMap};
+pub use map::{Enumerator, MapProblem, MappedModule, MeshMap};
 
 #[cfg(feature = "std")]
 mod map {
     use std::collections::{BTreeMap, BTreeSet, VecDeque};
     use std::vec::Vec;
 
-    use crate::packet::{Hops, NeighbourTable};
+    use crate::packet::{Hops, MAX_ROUTE, Neighbour, NeighbourTable};
 
     /// One module as seen from the relay.
     #[derive(Debug, Clone, PartialEq, Eq)]
@@ -303,6 +317,40 @@ mod map {
         pub parent: Option<u64>,
         /// The module's neighbour table.
         pub neighbours: NeighbourTable,
+    }
+
+    /// Something the neighbour tables a map was built from say that does not fit together.
+    #[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+    pub enum MapProblem {
+        /// A module's table names a neighbour on one of its ports, but that neighbour's table
+        /// has something else (or nothing) on the far port: a stale table, a neighbour lying
+        /// about its port, or two modules with one ID.
+        #[error(
+            "module {near_id:#018x} port {near_port} lists module {far_id:#018x} port {far_port}, whose table has {far_says:?} there",
+            near_id = near.0, near_port = near.1, far_id = far.0, far_port = far.1
+        )]
+        OneSided {
+            /// Module and port whose table makes the claim.
+            near: (u64, u8),
+            /// Module and port it names.
+            far: (u64, u8),
+            /// What the far module's table has on that port.
+            far_says: Option<Neighbour>,
+        },
+        /// A module the map reaches sent no table: whatever lies beyond it is not mapped (for
+        /// the relay: nothing is).
+        #[error("module {id:#018x} is reached but sent no neighbour table")]
+        NoTable {
+            /// Module ID.
+            id: u64,
+        },
+        /// A table from a module the map does not reach from the relay: a part of the mesh cut
+        /// off, or a module that is not in it.
+        #[error("module {id:#018x} sent a neighbour table but is not reached from the relay")]
+        Unreached {
+            /// Module ID.
+            id: u64,
+        },
     }
 
     /// The mesh topology the computer built from neighbour tables.
@@ -341,7 +389,8 @@ mod map {
                         continue;
                     }
                     let mut route = me.route.clone();
-                    if route.push(port as u8).is_err() {
+                    // Beyond MAX_ROUTE a module could not answer.
+                    if route.len() >= MAX_ROUTE || route.push(port as u8).is_err() {
                         continue;
                     }
                     map.modules.insert(
@@ -357,6 +406,49 @@ mod map {
                 }
             }
             map
+        }
+
+        /// What in `tables` (those the map was built from) does not fit together: the relay's
+        /// missing table first, then per module in ID order a missing table and the ports
+        /// whose far module's table disagrees, then tables of modules not reached. Empty when
+        /// every link is listed the same from both ends and every table is used.
+        pub fn problems(&self, tables: &BTreeMap<u64, NeighbourTable>) -> Vec<MapProblem> {
+            let mut out = Vec::new();
+            if !tables.contains_key(&self.relay) {
+                out.push(MapProblem::NoTable { id: self.relay });
+            }
+            for (&id, m) in &self.modules {
+                if !tables.contains_key(&id) {
+                    if id != self.relay {
+                        out.push(MapProblem::NoTable { id });
+                    }
+                    continue;
+                }
+                for (port, n) in m.neighbours.ports.iter().enumerate() {
+                    let Some(n) = n else { continue };
+                    let Some(far) = tables.get(&n.id) else {
+                        continue;
+                    };
+                    let far_says = far.ports.get(n.port as usize).copied().flatten();
+                    let back = Neighbour {
+                        id,
+                        port: port as u8,
+                    };
+                    if far_says != Some(back) {
+                        out.push(MapProblem::OneSided {
+                            near: (id, port as u8),
+                            far: (n.id, n.port),
+                            far_says,
+                        });
+                    }
+                }
+            }
+            for &id in tables.keys() {
+                if !self.modules.contains_key(&id) {
+                    out.push(MapProblem::Unreached { id });
+                }
+            }
+            out
         }
 
         /// Links (module, port) -> (module, port), each listed from both ends.
@@ -415,7 +507,7 @@ mod map {
                     continue;
                 }
                 let mut r = route.clone();
-                if r.push(port as u8).is_ok() {
+                if r.len() < MAX_ROUTE && r.push(port as u8).is_ok() {
                     self.queue.push_back(r);
                 }
             }

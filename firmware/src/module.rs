@@ -5,9 +5,7 @@
 //! drain each port's output with [`Module::pop_tx`]. [`Module::next_deadline_us`] says when the
 //! module next needs a poll without new input.
 
-use heapless::Deque;
-
-use crate::calibration::{BandCalibration, PAGE_SIZE, StoredState};
+use crate::calibration::{BandCalibration, PAGE_SIZE, SCALE_RANGE_PPM, StoredState};
 use crate::config::Settings;
 use crate::control::{BandController, ControlParams, ControlState};
 use crate::frame::{FrameDecoder, MAX_WIRE, encode_into, max_frame_len};
@@ -22,8 +20,18 @@ pub const FIRMWARE_VERSION: [u8; 2] = [0, 1];
 /// Bytes of output buffered per port (a power of two).
 pub const TX_CAPACITY: usize = 16 * 1024;
 const _: () = assert!(TX_CAPACITY.is_power_of_two());
-/// A neighbour not heard from for this many hello periods is forgotten.
+/// A neighbour not heard from for this many hello periods is forgotten; the hello sent after
+/// one period less asks it to answer, so a live neighbour with a longer hello period of its
+/// own (a configure command) answers in time and is kept.
 pub const NEIGHBOUR_EXPIRY_PERIODS: u64 = 3;
+/// Sweep numbers a module remembers having joined (a later copy of one is declined).
+pub const RECENT_SWEEPS: usize = 4;
+/// A joined sweep number is remembered for its budget plus this long, then forgotten (so a
+/// restarted computer numbering its sweeps from the start again is not declined).
+pub const SWEEP_MEMORY_US: u64 = 1_000_000;
+/// Deepest module that forwards a sweep request: a route reaches no further
+/// ([`MAX_ROUTE`]).
+pub const MAX_SWEEP_DEPTH: u8 = MAX_ROUTE as u8;
 
 /// Something the board must do.
 // No heap on the board: variants stay inline rather than boxed.
@@ -61,10 +69,30 @@ pub struct Stats {
     pub forwarded: u32,
     /// Frames dropped because an output buffer was full.
     pub tx_dropped: u32,
-    /// Packets dropped for other reasons (replies addressed to a module, hop limit).
+    /// Packets dropped for other reasons (see [`DropReason`]).
     pub dropped: u32,
+    /// Why the last of those was dropped.
+    pub last_drop: Option<DropReason>,
     /// Last decode error seen.
     pub last_error: Option<DecodeError>,
+}
+
+/// Why a valid packet was dropped rather than acted on (counted in [`Stats::dropped`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum DropReason {
+    /// A routed packet whose return path is full (128): this module's port cannot be added.
+    ReturnPathFull,
+    /// A routed packet to forward whose body would grow past 512 bytes with the return port.
+    BodyFull,
+    /// A reply (or error) whose route ends at this module: only the computer takes replies.
+    ReplyAtModule,
+    /// The answer to a command does not fit a body along its return path.
+    AnswerTooLong,
+    /// A sweep request older than the running sweep (abandoned by the computer).
+    OlderSweep,
+    /// A sweep reply for no running sweep, another sweep or query, from the parent or USB, or
+    /// from a port not waited on (declined, done, or never asked).
+    StraySweepReply,
 }
 
 /// Static description of one T-Module.
@@ -201,13 +229,22 @@ struct Node {
     state: StoredState,
     tx: [TxQueue; PORT_COUNT],
     neighbours: [Option<(Neighbour, u64)>; UART_PORTS],
+    /// A frame came in on the USB port since the start: this module is the relay, and its USB
+    /// port leads to the computer.
+    usb_seen: bool,
     next_hello_us: u64,
     scanner: Scanner,
     sensor: Sensor,
     controllers: [BandController; BANDS],
     sweep: Option<Sweep>,
-    last_sweep: Option<u16>,
-    actions: Deque<Action, 16>,
+    /// Sweep numbers joined recently, each with the time it is forgotten.
+    recent_sweeps: [Option<(u16, u64)>; RECENT_SWEEPS],
+    /// Bands whose motor drive changed since the board was last told (bit i = band i): the
+    /// board is given each band's current duty, so a change is never lost to a full queue.
+    motor_due: u8,
+    /// The stored state changed since the last page write: one write of the current state is
+    /// due (several changes between two polls are written once, the last one included).
+    flash_due: bool,
     stats: Stats,
     started_us: u64,
     /// Encoding space for bodies built here (replies), reused rather than zeroed per frame.
@@ -347,19 +384,22 @@ impl Node {
             state: StoredState::DEFAULT,
             tx: [const { TxQueue::new() }; PORT_COUNT],
             neighbours: [None; UART_PORTS],
+            usb_seen: false,
             next_hello_us: 0,
             scanner: Scanner::new(s.settle_us, s.oversample, s.scan_period_us, 0),
             sensor: Sensor::new(config.bands),
             controllers: [const { BandController::new(ControlParams::DEFAULT) }; BANDS],
             sweep: None,
-            last_sweep: None,
-            actions: Deque::new(),
+            recent_sweeps: [None; RECENT_SWEEPS],
+            motor_due: 0,
+            flash_due: false,
             stats: Stats {
                 frames_in: 0,
                 frames_bad: 0,
                 forwarded: 0,
                 tx_dropped: 0,
                 dropped: 0,
+                last_drop: None,
                 last_error: None,
             },
             started_us: 0,
@@ -378,6 +418,7 @@ impl Node {
             q.clear();
         }
         self.neighbours = [None; UART_PORTS];
+        self.usb_seen = false;
         self.next_hello_us = now_us;
         self.scanner = Scanner::new(s.settle_us, s.oversample, s.scan_period_us, now_us);
         self.sensor = Sensor::new(config.bands);
@@ -385,11 +426,17 @@ impl Node {
             *c = BandController::new(ControlParams::DEFAULT);
         }
         self.sweep = None;
-        self.last_sweep = None;
-        self.actions.clear();
+        self.recent_sweeps = [None; RECENT_SWEEPS];
+        self.motor_due = 0;
+        self.flash_due = false;
         self.stats = Stats::default();
         self.started_us = now_us;
         self.apply_settings();
+    }
+
+    fn drop_packet(&mut self, reason: DropReason) {
+        self.stats.dropped += 1;
+        self.stats.last_drop = Some(reason);
     }
 
     fn bad_frame(&mut self, e: DecodeError) {
@@ -401,6 +448,7 @@ impl Node {
         match PacketRef::parse(body) {
             Ok(p) => {
                 self.stats.frames_in += 1;
+                self.usb_seen |= port == USB_PORT;
                 self.handle(port, p, now_us);
             }
             Err(e) => self.bad_frame(e),
@@ -441,7 +489,7 @@ impl Node {
         if let Some(s) = &self.sweep {
             t = t.min(if s.own_due { 0 } else { s.deadline_us });
         }
-        if !self.actions.is_empty() {
+        if self.motor_due != 0 || self.flash_due {
             t = 0;
         }
         if self
@@ -457,7 +505,7 @@ impl Node {
 
     /// Runs timers and the scan; returns the next hardware action, or `None` when idle.
     fn poll(&mut self, now_us: u64) -> Option<Action> {
-        if let Some(a) = self.actions.pop_front() {
+        if let Some(a) = self.due_action() {
             return Some(a);
         }
         if now_us >= self.next_hello_us {
@@ -476,13 +524,10 @@ impl Node {
             let before = self.controllers[b].duty();
             let d = self.controllers[b].tick(now_us);
             if d != before {
-                self.push_action(Action::Motor {
-                    band: b as u8,
-                    duty: d,
-                });
+                self.motor_due |= 1 << b;
             }
         }
-        if let Some(a) = self.actions.pop_front() {
+        if let Some(a) = self.due_action() {
             return Some(a);
         }
         loop {
@@ -491,12 +536,12 @@ impl Node {
                     return Some(Action::SetSwitch { select, pull });
                 }
                 ScanAction::Sample => return Some(Action::SampleAdc),
-                ScanAction::Idle { .. } => return self.actions.pop_front(),
+                ScanAction::Idle { .. } => return self.due_action(),
                 ScanAction::Complete(raw) => {
                     self.sensor
                         .update(&raw, now_us, self.state.settings.confirm_scans);
                     self.run_controllers(now_us);
-                    if let Some(a) = self.actions.pop_front() {
+                    if let Some(a) = self.due_action() {
                         return Some(a);
                     }
                 }
@@ -504,10 +549,22 @@ impl Node {
         }
     }
 
-    fn push_action(&mut self, a: Action) {
-        if self.actions.push_back(a).is_err() {
-            self.stats.dropped += 1;
+    /// The next hardware action owed to the board: a changed motor drive (the band's current
+    /// duty) first, then the page write of the current stored state.
+    fn due_action(&mut self) -> Option<Action> {
+        if self.motor_due != 0 {
+            let b = self.motor_due.trailing_zeros() as usize;
+            self.motor_due &= !(1 << b);
+            return Some(Action::Motor {
+                band: b as u8,
+                duty: self.controllers[b].duty(),
+            });
         }
+        if self.flash_due {
+            self.flash_due = false;
+            return Some(Action::WriteFlash(self.state.to_page()));
+        }
+        None
     }
 
     fn run_controllers(&mut self, now_us: u64) {
@@ -521,10 +578,7 @@ impl Node {
             let before = self.controllers[b].duty();
             let d = self.controllers[b].update(&r, ext, now_us);
             if d != before {
-                self.push_action(Action::Motor {
-                    band: b as u8,
-                    duty: d,
-                });
+                self.motor_due |= 1 << b;
             }
         }
     }
@@ -538,15 +592,20 @@ impl Node {
             {
                 self.neighbours[p as usize] = None;
             }
-            self.send_hello(p);
+            // Nothing known on the port, or the neighbour is about to be forgotten: ask.
+            let answer = self.neighbours[p as usize].is_none_or(|(_, seen)| {
+                now_us.saturating_sub(seen) > (NEIGHBOUR_EXPIRY_PERIODS - 1) * period
+            });
+            self.send_hello(p, answer);
         }
     }
 
-    fn send_hello(&mut self, port: u8) {
+    fn send_hello(&mut self, port: u8, answer: bool) {
         let mut b = [0u8; 16];
         let n = Hello {
             id: self.config.id,
             port,
+            answer,
         }
         .encode(&mut b)
         .unwrap_or(0);
@@ -567,8 +626,10 @@ impl Node {
         }
     }
 
+    /// Whether `port` leads somewhere: a UART port with a known neighbour, the USB port once
+    /// the computer has been heard on it.
     fn link_up(&self, port: u8) -> bool {
-        port == USB_PORT
+        (port == USB_PORT && self.usb_seen)
             || self
                 .neighbours
                 .get(port as usize)
@@ -585,9 +646,12 @@ impl Node {
                     };
                     let known = self.neighbours[port as usize].map(|(k, _)| k);
                     self.neighbours[port as usize] = Some((n, now_us));
-                    if known != Some(n) {
-                        // Answer at once so the far side learns this link without waiting a period.
-                        self.send_hello(port);
+                    if known != Some(n) || h.answer {
+                        // Answer at once so the far side learns this link without waiting a
+                        // period: a new link here, or the far side asks (it restarted and
+                        // knows nothing on its port while this side's entry is unchanged).
+                        // The answer does not ask back: this side now knows the port.
+                        self.send_hello(port, false);
                     }
                 }
             }
@@ -600,7 +664,7 @@ impl Node {
     fn on_routed(&mut self, port: u8, r: &RoutedRef<'_>, now_us: u64) {
         // The return path must take `port`.
         if r.ret.len() >= MAX_HOPS {
-            self.stats.dropped += 1;
+            self.drop_packet(DropReason::ReturnPathFull);
             return;
         }
         if (r.hop as usize) < r.route.len() {
@@ -621,7 +685,7 @@ impl Node {
             let len = head.len() + r.route.len() + 1 + r.ret.len() + 1 + r.message_bytes.len();
             if len > MAX_BODY {
                 // No room for the return path's new byte.
-                self.stats.dropped += 1;
+                self.drop_packet(DropReason::BodyFull);
                 return;
             }
             self.stats.forwarded += 1;
@@ -633,7 +697,7 @@ impl Node {
             return;
         }
         if !r.message.is_request() {
-            self.stats.dropped += 1;
+            self.drop_packet(DropReason::ReplyAtModule);
             return;
         }
         let answer = self.execute(r.message, now_us);
@@ -656,7 +720,7 @@ impl Node {
             &[],
             message,
         ) else {
-            self.stats.dropped += 1;
+            self.drop_packet(DropReason::AnswerTooLong);
             return;
         };
         let Node {
@@ -690,8 +754,7 @@ impl Node {
     }
 
     fn persist(&mut self) {
-        let page = self.state.to_page();
-        self.push_action(Action::WriteFlash(page));
+        self.flash_due = true;
     }
 
     fn execute(&mut self, m: Message, now_us: u64) -> Message {
@@ -717,8 +780,13 @@ impl Node {
                         } else {
                             band as usize..band as usize + 1
                         };
+                        // Every band named must read; `ff` names the fitted ones (at least one).
+                        let fitted = |b: usize| self.config.bands & (1 << b) != 0;
+                        if band == 0xFF && !bands.clone().any(fitted) {
+                            return nack(NackCode::SensorFault);
+                        }
                         for b in bands.clone() {
-                            if self.config.bands & (1 << b) != 0
+                            if (band != 0xFF || fitted(b))
                                 && self.sensor.reading(b, now_us, stale).status != BandStatus::Ok
                             {
                                 return nack(NackCode::SensorFault);
@@ -733,7 +801,7 @@ impl Node {
                         }
                     }
                     CalibrateOp::Set { cal, band } => {
-                        if !(500_000..=2_000_000).contains(&cal.scale_ppm) {
+                        if !SCALE_RANGE_PPM.contains(&cal.scale_ppm) {
                             return nack(NackCode::BadArgument);
                         }
                         self.state.bands[band as usize] = cal;
@@ -781,13 +849,11 @@ impl Node {
                 if self.config.kind != ModuleKind::Actuated {
                     return nack(NackCode::NotActuated);
                 }
-                for b in 0..BANDS {
-                    self.controllers[b].stop();
-                    self.push_action(Action::Motor {
-                        band: b as u8,
-                        duty: 0,
-                    });
+                for c in &mut self.controllers {
+                    c.stop();
                 }
+                // Every band told 0, whatever the board was told last.
+                self.motor_due = (1 << BANDS) - 1;
                 ack
             }
             Message::Configure { key, value } => {
@@ -804,7 +870,12 @@ impl Node {
     }
 
     fn on_sweep_request(&mut self, port: u8, s: SweepRequest, now_us: u64) {
-        if self.last_sweep == Some(s.sweep) {
+        let joined = self
+            .recent_sweeps
+            .iter()
+            .flatten()
+            .any(|&(n, until)| n == s.sweep && now_us < until);
+        if joined {
             let decline = sweep_reply_header(
                 s.sweep,
                 s.query,
@@ -814,7 +885,21 @@ impl Node {
             self.send_parts(port, &[&decline]);
             return;
         }
-        self.last_sweep = Some(s.sweep);
+        if let Some(running) = &self.sweep
+            && (s.sweep.wrapping_sub(running.sweep) as i16) < 0
+        {
+            // An older sweep than the running one (the computer abandoned it): not joined, or
+            // copies of overlapping sweeps would keep displacing each other around the mesh's
+            // cycles. No decline either: its sender gives this port up at its deadline and
+            // reports that sweep incomplete.
+            self.drop_packet(DropReason::OlderSweep);
+            return;
+        }
+        // Replaces an expired entry, else the one forgotten first.
+        let slot = (0..RECENT_SWEEPS)
+            .min_by_key(|&i| self.recent_sweeps[i].map_or(0, |(_, until)| until))
+            .unwrap_or(0);
+        self.recent_sweeps[slot] = Some((s.sweep, now_us + s.budget_us as u64 + SWEEP_MEMORY_US));
         let child_budget = s.budget_us.saturating_sub(s.margin_us as u32);
         let wait = s.budget_us.saturating_sub(s.margin_us as u32 / 2);
         let mut pending = 0u8;
@@ -826,8 +911,13 @@ impl Node {
         }
         .encode(&mut fwd)
         .unwrap_or(0);
+        let mut beyond_reach = false;
         for q in 0..UART_PORTS as u8 {
             if q != port && self.link_up(q) {
+                if s.depth >= MAX_SWEEP_DEPTH {
+                    beyond_reach = true;
+                    continue;
+                }
                 pending |= 1 << q;
                 self.send_parts(q, &[&fwd[..n]]);
             }
@@ -838,7 +928,8 @@ impl Node {
             parent: port,
             pending,
             deadline_us: now_us + wait as u64,
-            incomplete: false,
+            // Neighbours left unread at the depth limit.
+            incomplete: beyond_reach,
             own_due: true,
             requested_us: now_us,
             batch: heapless::Vec::new(),
@@ -879,22 +970,19 @@ impl Node {
     }
 
     fn on_sweep_reply(&mut self, port: u8, r: &SweepReplyRef<'_>) {
-        let Some(sw) = &mut self.sweep else {
-            return;
-        };
-        if sw.sweep != r.sweep
-            || sw.query != r.query
-            || port == sw.parent
-            || port as usize >= UART_PORTS
-        {
-            self.stats.dropped += 1;
+        let waited = self.sweep.as_ref().is_some_and(|sw| {
+            sw.sweep == r.sweep
+                && sw.query == r.query
+                && port != sw.parent
+                && (port as usize) < UART_PORTS
+                && sw.pending & (1 << port) != 0
+        });
+        if !waited {
+            self.drop_packet(DropReason::StraySweepReply);
             return;
         }
+        let Some(sw) = &mut self.sweep else { return };
         let bit = 1u8 << port;
-        if sw.pending & bit == 0 {
-            self.stats.dropped += 1;
-            return;
-        }
         if r.flags & sweep_flags::DECLINE != 0 {
             sw.pending &= !bit;
         } else {
@@ -1038,6 +1126,7 @@ mod tests {
             let h = encode_frame(&Packet::Hello(Hello {
                 id: 0x10 + p as u64,
                 port: 0,
+                answer: false,
             }));
             m.receive(p, &h, 0);
         }
@@ -1111,5 +1200,36 @@ mod tests {
         assert!(last);
         assert_eq!(ids.len(), cap + 1);
         assert!(ids.contains(&0x77));
+    }
+
+    #[test]
+    fn a_page_with_a_zero_hello_period_is_not_run() {
+        use crate::calibration::StoredState;
+        let mut state = StoredState::default();
+        state.settings.hello_period_ms = 0;
+        let cfg = ModuleConfig {
+            id: 0x78,
+            kind: ModuleKind::Sensing,
+            bands: 0x0F,
+        };
+        let mut m = Module::new(cfg, Some(&state.to_page()), 0);
+        assert_eq!(*m.settings(), Settings::DEFAULT);
+        // One round of hellos, then the module is idle until the next period.
+        for now in [0, 10, 20] {
+            for _ in 0..1000 {
+                match m.poll(now) {
+                    None => break,
+                    Some(Action::SampleAdc) => m.adc_sample(0, 4095),
+                    Some(_) => {}
+                }
+            }
+        }
+        assert!(m.next_deadline_us() > 20);
+        let hello = crate::frame::encode_frame(&Packet::Hello(Hello {
+            id: 0x78,
+            port: 0,
+            answer: true,
+        }));
+        assert_eq!(m.tx_len(0), hello.len(), "one hello on port 0");
     }
 }

@@ -9,6 +9,9 @@ pub const PROTOCOL_VERSION: u8 = 1;
 pub const MAX_BODY: usize = 512;
 /// Largest hop list (and return path) a routed packet carries.
 pub const MAX_HOPS: usize = 128;
+/// Longest route a command can take and be answered: the target's reply route is the port the
+/// command came in on plus the return path, which must fit [`MAX_HOPS`].
+pub const MAX_ROUTE: usize = MAX_HOPS - 1;
 /// Largest number of records in one sweep reply (also bounded by [`MAX_BODY`]).
 pub const MAX_RECORDS: usize = 42;
 /// UART ports of a T-Module (0..=3).
@@ -190,7 +193,13 @@ pub struct Hello {
     pub id: u64,
     /// Sender's port number (0..=3) this frame left from.
     pub port: u8,
+    /// The sender knows no neighbour on that port (it has just started, or the link is new):
+    /// the receiver answers with its own hello at once. Bit 7 of the port byte on the wire.
+    pub answer: bool,
 }
+
+/// Bit of a hello's port byte that carries [`Hello::answer`].
+pub const HELLO_ANSWER: u8 = 0x80;
 
 /// Kind of T-Module.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -392,6 +401,19 @@ pub enum ConfigKey {
 }
 
 impl ConfigKey {
+    /// The setting's name, for errors.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::Oversample => "oversample",
+            Self::SettleUs => "settle time",
+            Self::ConfirmScans => "confirm scans",
+            Self::ScanPeriodUs => "scan period",
+            Self::HelloPeriodMs => "hello period",
+            Self::MaxSpeedUmPerS => "actuator rate limit",
+            Self::GainPerMille => "controller gain",
+        }
+    }
+
     fn from_u8(v: u8) -> Option<Self> {
         Some(match v {
             1 => Self::Oversample,
@@ -883,7 +905,7 @@ impl Hello {
         w.u8(PROTOCOL_VERSION)?;
         w.u8(ptype::HELLO)?;
         w.u64(self.id)?;
-        w.u8(self.port)?;
+        w.u8(self.port | if self.answer { HELLO_ANSWER } else { 0 })?;
         Ok(w.len())
     }
 }
@@ -1147,8 +1169,16 @@ impl<'a> PacketRef<'a> {
             }
             ptype::HELLO => {
                 let id = r.u64("module id")?;
-                let port = read_port(&mut r, "hello port", false)?;
-                Self::Hello(Hello { id, port })
+                let b = r.u8("hello port")?;
+                let port = b & !HELLO_ANSWER;
+                if port as usize >= UART_PORTS {
+                    return Err(r.invalid("hello port", 1, b));
+                }
+                Self::Hello(Hello {
+                    id,
+                    port,
+                    answer: b & HELLO_ANSWER != 0,
+                })
             }
             v => return Err(r.invalid("packet type", 1, v)),
         };

@@ -313,3 +313,171 @@ fn a_stale_reading_stops_the_controller() {
     assert_eq!(c.tick(22_000), 0);
     assert_eq!(c.state(), ControlState::Stopped(ControlFault::Stale));
 }
+
+/// Queues `messages` for the rig's module and hands them over in one receive, as one USB
+/// transfer carrying many frames would; replies are discarded.
+fn burst(rig: &mut Rig, messages: &[Message]) {
+    let mut bytes = Vec::new();
+    let mut buf = [0u8; 8192];
+    for chunk in messages.chunks(meshtwin_firmware::host::WINDOW) {
+        let mut host = Requester::new(RequesterConfig::default());
+        for m in chunk {
+            host.send(&[], *m, rig.now_us).unwrap();
+        }
+        let n = host.pop_tx(&mut buf);
+        bytes.extend_from_slice(&buf[..n]);
+    }
+    rig.module.receive(USB_PORT, &bytes, rig.now_us);
+    rig.service();
+    while rig.module.pop_tx(USB_PORT, &mut buf) != 0 {}
+}
+
+#[test]
+fn a_stop_behind_a_burst_of_configure_commands_still_stops_the_motor() {
+    let mut rig = actuated_rig();
+    let mut host = Requester::new(RequesterConfig::default());
+    let t = Targets {
+        mask: 0b1111,
+        extension: [15_000; 4],
+        timeout_ms: 5_000,
+    };
+    command(&mut rig, &mut host, Message::SetTargets(t));
+    rig.run_until(rig.now_us + 100_000);
+    assert!(rig.motor.iter().all(|&d| d != 0), "{:?}", rig.motor);
+    let mut messages: Vec<Message> = (0..16)
+        .map(|i| Message::Configure {
+            key: ConfigKey::GainPerMille,
+            value: 100 + i,
+        })
+        .collect();
+    messages.push(Message::Stop);
+    burst(&mut rig, &messages);
+    assert_eq!(rig.module.control_states(), [ControlState::Idle; 4]);
+    assert_eq!(rig.motor, [0; 4], "acknowledged stop left motors driving");
+    let p = rig.position(3);
+    rig.run_until(rig.now_us + 100_000);
+    assert_eq!(rig.position(3), p, "band 3 moved after the stop");
+}
+
+#[test]
+fn every_acknowledged_setting_of_a_burst_reaches_the_flash_page() {
+    let mut rig = actuated_rig();
+    let messages: Vec<Message> = (0..20)
+        .map(|i| Message::Configure {
+            key: ConfigKey::HelloPeriodMs,
+            value: 100 + i,
+        })
+        .collect();
+    burst(&mut rig, &messages);
+    assert_eq!(rig.module.settings().hello_period_ms, 119);
+    let stored = StoredState::from_page(rig.flash.as_ref().expect("no page written")).unwrap();
+    assert_eq!(stored.settings.hello_period_ms, 119, "last write lost");
+    assert_eq!(rig.module.stats().dropped, 0);
+}
+#[test]
+fn an_extreme_calibration_offset_reads_and_drives_without_overflow() {
+    let mut rig = actuated_rig();
+    let mut host = Requester::new(RequesterConfig::default());
+    for offset_um in [i32::MIN, i32::MAX] {
+        for band in 0..4 {
+            let set = Message::Calibrate(CalibrateOp::Set {
+                band,
+                cal: meshtwin_firmware::calibration::BandCalibration {
+                    offset_um,
+                    scale_ppm: 2_000_000,
+                },
+            });
+            let reply = command(&mut rig, &mut host, set);
+            assert!(matches!(reply, Message::Calibration { .. }), "{reply:?}");
+        }
+        let l = lengths(&mut rig, &mut host);
+        assert_eq!(l.status, [BandStatus::Ok; 4]);
+        // Saturated at the record's ends rather than wrapped.
+        let end = if offset_um < 0 { 0xFFFE } else { 0 };
+        assert_eq!((l.extension, l.length), ([end; 4], end), "{l:?}");
+        let t = Targets {
+            mask: 0b1111,
+            extension: [15_000; 4],
+            timeout_ms: 1_000,
+        };
+        command(&mut rig, &mut host, Message::SetTargets(t));
+        rig.run_until(rig.now_us + 50_000);
+        command(&mut rig, &mut host, Message::Stop);
+    }
+}
+
+#[test]
+fn zeroing_a_band_that_is_not_fitted_is_refused() {
+    let cfg = ModuleConfig {
+        id: 6,
+        kind: ModuleKind::Sensing,
+        bands: 0b0011,
+    };
+    let mut rig = Rig::new(cfg, 41_000.0, 2);
+    rig.run_until(20_000);
+    let mut host = Requester::new(RequesterConfig::default());
+    let zero = |band| Message::Calibrate(CalibrateOp::ZeroAt { band, extension: 0 });
+    assert_eq!(
+        command(&mut rig, &mut host, zero(2)),
+        Message::Nack {
+            id: 6,
+            command: mtype::CALIBRATE,
+            code: NackCode::SensorFault
+        }
+    );
+    assert!(rig.flash.is_none(), "nothing to store");
+    // All fitted bands: 0 and 1 zeroed, 2 and 3 left alone.
+    let Message::Calibration { bands, .. } = command(&mut rig, &mut host, zero(0xFF)) else {
+        panic!()
+    };
+    assert_eq!(bands.map(|b| b.offset_um), [41_000, 41_000, 0, 0]);
+}
+
+#[test]
+fn a_stalled_band_is_stopped_before_its_timeout() {
+    let mut rig = actuated_rig();
+    let mut host = Requester::new(RequesterConfig::default());
+    let t = Targets {
+        mask: 1,
+        extension: [15_000, 0, 0, 0],
+        timeout_ms: 20_000,
+    };
+    command(&mut rig, &mut host, Message::SetTargets(t));
+    rig.run_until(rig.now_us + 200_000);
+    assert_ne!(rig.motor[0], 0);
+    // The band jams where it is: the motor drives, the reading stays.
+    let jammed = rig.position(0);
+    rig.positions_um = [jammed; BANDS];
+    rig.actuators = None;
+    rig.run_until(rig.now_us + 3_000_000);
+    assert_eq!(
+        rig.module.control_states()[0],
+        ControlState::Stopped(ControlFault::Stall)
+    );
+    assert_eq!(rig.motor[0], 0);
+}
+
+#[test]
+fn a_motor_that_drives_the_wrong_way_is_stopped_within_two_cells() {
+    let mut rig = actuated_rig();
+    rig.reversed[0] = true;
+    let mut host = Requester::new(RequesterConfig::default());
+    let start = rig.position(0);
+    let t = Targets {
+        mask: 1,
+        extension: [15_000, 0, 0, 0],
+        timeout_ms: 20_000,
+    };
+    command(&mut rig, &mut host, Message::SetTargets(t));
+    rig.run_until(rig.now_us + 2_000_000);
+    assert_eq!(
+        rig.module.control_states()[0],
+        ControlState::Stopped(ControlFault::WrongWay)
+    );
+    assert_eq!(rig.motor[0], 0);
+    assert!(
+        start - rig.position(0) < 8_000.0,
+        "ran {} um the wrong way",
+        start - rig.position(0)
+    );
+}

@@ -63,6 +63,7 @@ fn a_sweep_collects_every_module_once_and_rebuilds_the_topology() {
         .collect();
     let map = MeshMap::build(ids[0], &tables);
     assert_eq!(map.modules.len(), n);
+    assert_eq!(map.problems(&tables), vec![]);
     let mut links: BTreeSet<_> = map.links().into_iter().collect();
     for &((a, pa), (b, pb)) in &cables {
         assert!(links.remove(&((ids[a], pa), (ids[b], pb))));
@@ -154,7 +155,11 @@ fn records_lost_to_a_full_buffer_mark_the_sweep_incomplete() {
     // The child on port 0 says hello, then the computer starts a sweep.
     relay.receive(
         0,
-        &encode_frame(&Packet::Hello(Hello { id: 2, port: 1 })),
+        &encode_frame(&Packet::Hello(Hello {
+            id: 2,
+            port: 1,
+            answer: false,
+        })),
         0,
     );
     let req = SweepRequest {
@@ -219,4 +224,136 @@ fn records_lost_to_a_full_buffer_mark_the_sweep_incomplete() {
         final_flags,
         Some(sweep_flags::LAST | sweep_flags::INCOMPLETE)
     );
+}
+
+#[test]
+fn a_sweep_is_not_forwarded_beyond_the_deepest_routable_module_and_says_so() {
+    use meshtwin_firmware::frame::{FrameDecoder, encode_frame};
+    use meshtwin_firmware::module::MAX_SWEEP_DEPTH;
+    use meshtwin_firmware::{Module, ModuleConfig};
+    let cfg = ModuleConfig {
+        id: 1,
+        kind: ModuleKind::Sensing,
+        bands: 0x0F,
+    };
+    for (depth, forwarded) in [(MAX_SWEEP_DEPTH - 1, true), (MAX_SWEEP_DEPTH, false)] {
+        let mut m = Module::new(cfg, None, 0);
+        for p in 0..2u8 {
+            let hello = Hello {
+                id: 2 + p as u64,
+                port: 0,
+                answer: false,
+            };
+            m.receive(p, &encode_frame(&Packet::Hello(hello)), 0);
+        }
+        let mut buf = vec![0u8; 4096];
+        for p in 0..2 {
+            while m.pop_tx(p, &mut buf) != 0 {}
+        }
+        let req = SweepRequest {
+            sweep: 3,
+            query: Query::Identity,
+            depth,
+            budget_us: 100_000,
+            margin_us: 1_000,
+        };
+        m.receive(0, &encode_frame(&Packet::SweepRequest(req)), 10);
+        while m.poll(20).is_some() {}
+        let mut packets = |port| {
+            let n = m.pop_tx(port, &mut buf);
+            let mut d = FrameDecoder::new();
+            buf[..n]
+                .iter()
+                .filter_map(|&b| d.push(b).and_then(Result::ok))
+                .collect::<Vec<_>>()
+        };
+        let down = packets(1);
+        let up = packets(0);
+        assert_eq!(
+            down.iter()
+                .any(|p| matches!(p, Packet::SweepRequest(r) if r.depth == depth + 1)),
+            forwarded,
+            "depth {depth}: {down:?}"
+        );
+        let last = up.iter().find_map(|p| match p {
+            Packet::SweepReply(r) if r.flags & sweep_flags::LAST != 0 => Some(r.flags),
+            _ => None,
+        });
+        let expected = (!forwarded).then_some(sweep_flags::LAST | sweep_flags::INCOMPLETE);
+        assert_eq!(last, expected, "depth {depth}");
+    }
+}
+
+#[test]
+fn a_late_copy_of_an_older_sweep_does_not_displace_the_running_one() {
+    use meshtwin_firmware::frame::{FrameDecoder, encode_frame};
+    use meshtwin_firmware::{Module, ModuleConfig};
+    let cfg = ModuleConfig {
+        id: 1,
+        kind: ModuleKind::Sensing,
+        bands: 0x0F,
+    };
+    let mut m = Module::new(cfg, None, 0);
+    for p in 0..2u8 {
+        let hello = Hello {
+            id: 2 + p as u64,
+            port: 0,
+            answer: false,
+        };
+        m.receive(p, &encode_frame(&Packet::Hello(hello)), 0);
+    }
+    let mut buf = vec![0u8; 4096];
+    for p in 0..2 {
+        while m.pop_tx(p, &mut buf) != 0 {}
+    }
+    let request = |sweep| {
+        encode_frame(&Packet::SweepRequest(SweepRequest {
+            sweep,
+            query: Query::Identity,
+            depth: 0,
+            budget_us: 100_000,
+            margin_us: 1_000,
+        }))
+    };
+    // Sweep 10 from port 0; then the first copy of the abandoned sweep 9 reaches port 1.
+    m.receive(0, &request(10), 10);
+    m.receive(1, &request(9), 20);
+    let last = SweepReply {
+        sweep: 10,
+        query: Query::Identity,
+        flags: sweep_flags::LAST,
+        records: heapless::Vec::new(),
+    };
+    m.receive(1, &encode_frame(&Packet::SweepReply(last)), 30);
+    while m.poll(40).is_some() {}
+    let n = m.pop_tx(0, &mut buf);
+    let mut d = FrameDecoder::new();
+    let replies: Vec<_> = buf[..n]
+        .iter()
+        .filter_map(|&b| match d.push(b) {
+            Some(Ok(Packet::SweepReply(r))) => Some((r.sweep, r.flags, r.records.len())),
+            _ => None,
+        })
+        .collect();
+    assert_eq!(replies, vec![(10, sweep_flags::LAST, 1)]);
+}
+
+#[test]
+fn a_sweep_number_the_relay_declines_ends_the_sweep_incomplete() {
+    use meshtwin_firmware::host::{Requester, RequesterConfig};
+    let n = 6;
+    let ids: Vec<u64> = (0..n as u64).map(|i| 0xC000 + i).collect();
+    let mut mesh = InstantMesh::new(&ids, &ring_with_chords(n), 0);
+    let (records, flags, _) = run_sweep(&mut mesh, Query::Identity);
+    assert_eq!((records.len(), flags), (n, sweep_flags::LAST));
+    // The computer's program restarts at once and numbers its sweeps from 1 again: within
+    // the relay's memory of sweep 1, so the relay declines it and nothing is read.
+    mesh.host = Requester::new(RequesterConfig::default());
+    let (records, flags, _) = run_sweep(&mut mesh, Query::Identity);
+    assert!(records.is_empty());
+    assert_ne!(flags & sweep_flags::INCOMPLETE, 0, "flags {flags:#04x}");
+    assert_ne!(flags & sweep_flags::DECLINE, 0, "flags {flags:#04x}");
+    // The next number is new to every module.
+    let (records, flags, _) = run_sweep(&mut mesh, Query::Identity);
+    assert_eq!((records.len(), flags), (n, sweep_flags::LAST));
 }
