@@ -71,34 +71,55 @@ pub struct Recording {
 }
 
 /// Reads a recording. A line that does not parse is skipped as torn when it is the last
-/// line, or when it lacks the closing brace of a JSON object (an interrupted write that a
-/// later run ended); any other bad line is an error naming its line number.
-pub fn read_recording(reader: impl BufRead) -> Result<Recording, RecordError> {
-    let lines: Vec<String> = reader.lines().collect::<Result<_, _>>()?;
+/// line, when it lacks the closing brace of a JSON object, or when it is cut short anywhere
+/// else (the start of a JSON document, as an interrupted write leaves it and a later run
+/// ends it: [`Recorder::append`]); any other bad line, one that is not UTF-8 among them, is
+/// an error naming its line number.
+pub fn read_recording(mut reader: impl BufRead) -> Result<Recording, RecordError> {
+    let mut bytes = Vec::new();
+    reader.read_to_end(&mut bytes)?;
+    let mut lines: Vec<&[u8]> = bytes.split(|&b| b == b'\n').collect();
+    if lines.last().is_some_and(|l| l.is_empty()) {
+        // The newline that ends the last line starts no line of its own.
+        lines.pop();
+    }
     let mut rec = Recording {
         frames: Vec::new(),
         torn: Vec::new(),
     };
     for (i, line) in lines.iter().enumerate() {
-        if line.trim().is_empty() {
+        if line.trim_ascii().is_empty() {
             continue;
         }
-        match Frame::read(line.as_bytes()) {
+        match Frame::read(*line) {
             Ok(f) => rec.frames.push(f),
             Err(e) => {
                 let last = i + 1 == lines.len();
-                if last || !line.trim_end().ends_with('}') {
+                if last || !line.trim_ascii_end().ends_with(b"}") || cut_short(line) {
                     rec.torn.push(i + 1);
                 } else {
+                    let message = match std::str::from_utf8(line) {
+                        Ok(_) => e.to_string(),
+                        Err(u) => format!("not UTF-8 text ({u})"),
+                    };
                     return Err(RecordError::BadLine {
                         line: i + 1,
-                        message: e.to_string(),
+                        message,
                     });
                 }
             }
         }
     }
     Ok(rec)
+}
+
+/// Whether `line` is the start of a JSON document cut off (its text ends before the document
+/// does), as a write interrupted anywhere leaves it, even just after an inner `}`.
+fn cut_short(line: &[u8]) -> bool {
+    match serde_json::from_slice::<serde::de::IgnoredAny>(line) {
+        Ok(_) => false,
+        Err(e) => e.is_eof(),
+    }
 }
 
 #[cfg(test)]
@@ -138,6 +159,43 @@ mod tests {
         let rec = read_recording(std::fs::read(&path).unwrap().as_slice()).unwrap();
         assert_eq!(rec.frames, vec![frame(0), frame(1), frame(3)]);
         assert_eq!(rec.torn, vec![3]);
+    }
+
+    #[test]
+    fn a_line_torn_just_after_an_inner_brace_is_skipped_when_a_later_run_appends() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rec.jsonl");
+        let mut r = Recorder::append(&path).unwrap();
+        r.write(&frame(0)).unwrap();
+        drop(r);
+        // A crash cuts the second frame right after the closing brace of its first reading.
+        let second = serde_json::to_string(&frame(1)).unwrap();
+        let cut = second.find('}').unwrap() + 1;
+        assert!(cut < second.len() - 1, "{second}");
+        let mut text = std::fs::read_to_string(&path).unwrap();
+        text.push_str(&second[..cut]);
+        std::fs::write(&path, &text).unwrap();
+        let mut r = Recorder::append(&path).unwrap();
+        r.write(&frame(2)).unwrap();
+        drop(r);
+        let rec = read_recording(std::fs::read(&path).unwrap().as_slice()).unwrap();
+        assert_eq!(rec.frames, vec![frame(0), frame(2)]);
+        assert_eq!(rec.torn, vec![2]);
+    }
+
+    #[test]
+    fn a_line_that_is_not_utf8_is_named_by_its_number() {
+        let good = serde_json::to_string(&frame(0)).unwrap();
+        let mut bytes = format!("{good}\n{good}\n").into_bytes();
+        bytes.extend_from_slice(b"{\"format\":\"\xff\xfe\"}\n");
+        bytes.extend_from_slice(format!("{good}\n").as_bytes());
+        let err = read_recording(bytes.as_slice()).unwrap_err().to_string();
+        assert!(err.contains("line 3") && err.contains("UTF-8"), "{err}");
+        // A torn last line of any bytes is only torn.
+        let mut torn = format!("{good}\n").into_bytes();
+        torn.extend_from_slice(b"{\"format\":\"meshtw\xe2\x82");
+        let rec = read_recording(torn.as_slice()).unwrap();
+        assert_eq!((rec.frames.len(), rec.torn), (1, vec![2]));
     }
 
     #[test]
