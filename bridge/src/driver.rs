@@ -43,7 +43,8 @@ pub struct BridgeConfig {
     pub margin_us: u16,
     /// UART rate of the mesh, for the default budget.
     pub baud: u32,
-    /// Time between health checks, microseconds (`None`: never). A check asks the relay for
+    /// Time between health checks, microseconds (`None`: never; a time past the clock's
+    /// range, up to `u64::MAX`, is as good as never). A check asks the relay for
     /// its identity (a reset shows as its uptime going back) and runs one neighbours sweep (a
     /// cable change shows as a different table). A frame with more modules missing than the
     /// one before (by a quarter of the order, at least two), or a sweep that timed out,
@@ -274,7 +275,9 @@ impl<L: Link> Bridge<L> {
         tracing::info!("relay {relay:#018x} answered");
         b.enumerate()?;
         b.last_check_us = b.now_us();
-        b.next_check_us = b.last_check_us + config.check_interval_us.unwrap_or(u64::MAX / 4);
+        b.next_check_us = b
+            .last_check_us
+            .saturating_add(config.check_interval_us.unwrap_or(u64::MAX / 4));
         Ok(b)
     }
 
@@ -293,7 +296,7 @@ impl<L: Link> Bridge<L> {
         let now = self.now_us();
         self.last_check_us = now;
         let interval = self.config.check_interval_us.unwrap_or(u64::MAX / 4);
-        self.next_check_us = now + interval;
+        self.next_check_us = now.saturating_add(interval);
         if let Some(Message::Reply(Record {
             id,
             data: RecordData::Identity(i),
@@ -314,7 +317,8 @@ impl<L: Link> Bridge<L> {
                     self.notices.push(n);
                     self.map.relay = id;
                     self.candidate = None;
-                    self.quiet_until_us = at + 3 * self.config.hello_period_us;
+                    self.quiet_until_us =
+                        at.saturating_add(self.config.hello_period_us.saturating_mul(3));
                 }
             }
             self.relay_uptime = Some((id, i.uptime_ms, at));
@@ -355,7 +359,7 @@ impl<L: Link> Bridge<L> {
             self.candidate = symmetric.then_some(seen);
             self.next_check_us = self
                 .next_check_us
-                .min(now + self.config.hello_period_us.min(interval));
+                .min(now.saturating_add(self.config.hello_period_us.min(interval)));
             return Ok(());
         }
         self.candidate = None;

@@ -109,6 +109,28 @@ fn enumerates_and_sweeps_over_a_pipe() {
 }
 
 #[test]
+fn health_check_intervals_at_the_ends_of_their_range_do_not_overflow_the_clock() {
+    let t = Topology::quad_grid(2, 2);
+    let (host, relay_end) = pipe();
+    let sim = start_sim_on_link(t.clone(), SimConfig::default(), relay_end).unwrap();
+    let config = BridgeConfig {
+        check_interval_us: Some(u64::MAX),
+        hello_period_us: u64::MAX,
+        ..BridgeConfig::default()
+    };
+    let mut b = Bridge::connect(host, config).unwrap();
+    let order = ids(&t);
+    b.check().unwrap();
+    for _ in 0..2 {
+        let f = b.next_frame(&order, Sensors::OuterInner).unwrap();
+        assert_eq!(f.missing, 0);
+    }
+    // Only the check asked for ran: the interval is as good as never.
+    assert_eq!(b.stats().health_checks, 1);
+    sim.stop();
+}
+
+#[test]
 fn id_map_mismatches_are_named() {
     let t = Topology::quad_grid(3, 3);
     let (host, relay_end) = pipe();
