@@ -188,9 +188,7 @@ impl SimRelay {
     /// Applies `fault` when the simulated clock is `at` past the simulation's start (the
     /// settling before the first byte, [`SETTLE_US`], not counted).
     pub fn schedule(&self, at: Duration, fault: Fault) {
-        let _ = self
-            .control
-            .send(Command::Schedule(at.as_micros() as u64, fault));
+        let _ = self.control.send(Command::Schedule(micros(at), fault));
     }
 
     /// Stops the simulation and returns its report.
@@ -256,6 +254,12 @@ pub fn start_sim_relay_at(
     let mut r = spawn(topology, config, usb, make_source)?;
     r.path = Some(device.to_string_lossy().into_owned());
     Ok(r)
+}
+
+/// A duration in the simulated clock's microseconds; one past its range (some 584 000 years)
+/// is the end of time, not its remainder after wrapping (a fault for then happening now).
+fn micros(d: Duration) -> u64 {
+    u64::try_from(d.as_micros()).unwrap_or(u64::MAX)
 }
 
 /// The relay's side of the computer link, as the shuttle sees it: bytes, and for a device
@@ -464,7 +468,7 @@ fn run_shuttle(
                 }
                 Ok(Command::Inject(f)) => apply(&mut sim, f, &mut usb, &mut report),
                 Ok(Command::Schedule(at, f)) => {
-                    plan.push((SETTLE_US + at, f));
+                    plan.push((SETTLE_US.saturating_add(at), f));
                     plan.sort_by_key(|(t, _)| *t);
                 }
                 Ok(Command::Faults { corruption, loss }) => sim.set_faults(corruption, loss),
@@ -556,7 +560,7 @@ fn reenumerate(
     }
     if link.unplug() {
         report.reenumerations += 1;
-        *back_at = Some(sim.now_us() + gone.as_micros() as u64);
+        *back_at = Some(sim.now_us().saturating_add(micros(gone)));
         tracing::info!("simulated mesh: the relay restarted and left USB");
     } else {
         tracing::info!("simulated mesh: the relay restarted (its link cannot vanish)");
@@ -611,5 +615,19 @@ fn apply(sim: &mut MeshSim, fault: Fault, usb: &mut (f64, f64), report: &mut Sim
             report.refused += 1;
             tracing::warn!("simulated mesh: fault {other:?} names no such module or port");
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_time_past_the_simulated_clock_is_its_end_not_a_wrapped_remainder() {
+        // 2^64 microseconds and 48 384 more: wrapped, a fault for then would happen 48 ms in.
+        let past = Duration::from_secs(18_446_744_073_709) + Duration::from_micros(600_000);
+        assert_eq!(micros(past), u64::MAX);
+        assert_eq!(micros(Duration::MAX), u64::MAX);
+        assert_eq!(micros(Duration::from_millis(2_500)), 2_500_000);
     }
 }

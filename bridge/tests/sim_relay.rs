@@ -5,8 +5,9 @@ use std::collections::BTreeSet;
 use std::time::Instant;
 
 use meshtwin::{ModuleParams, Reading, Scene, Sensors};
+use meshtwin_bridge::simulate::SETTLE_US;
 use meshtwin_bridge::{
-    Bridge, BridgeConfig, Link, Mismatch, SerialLink, check_id_map, pipe, start_sim_on_link,
+    Bridge, BridgeConfig, Fault, Link, Mismatch, SerialLink, check_id_map, pipe, start_sim_on_link,
     start_sim_relay,
 };
 use meshtwin_firmware::host::RequesterConfig;
@@ -128,6 +129,27 @@ fn health_check_intervals_at_the_ends_of_their_range_do_not_overflow_the_clock()
     // Only the check asked for ran: the interval is as good as never.
     assert_eq!(b.stats().health_checks, 1);
     sim.stop();
+}
+
+#[test]
+fn a_fault_scheduled_past_the_simulated_clock_never_happens() {
+    let t = Topology::quad_grid(2, 2);
+    let (host, relay_end) = pipe();
+    let sim = start_sim_on_link(t.clone(), SimConfig::default(), relay_end).unwrap();
+    // 2^64 microseconds and 48 384 more: wrapped into the clock's range, 48 ms in.
+    let past = std::time::Duration::from_secs(18_446_744_073_709)
+        + std::time::Duration::from_micros(600_000);
+    sim.schedule(past, Fault::Restart { module: t.relay });
+    let mut b = Bridge::connect(host, BridgeConfig::default()).unwrap();
+    let order = ids(&t);
+    let started = Instant::now();
+    while started.elapsed() < std::time::Duration::from_millis(300) {
+        b.next_frame(&order, Sensors::OuterInner).unwrap();
+    }
+    let report = sim.stop();
+    // The simulation ran past the time a wrapped schedule would have said.
+    assert!(report.sim_us > SETTLE_US + 48_384, "{report:?}");
+    assert_eq!(report.restarts, 0, "{report:?}");
 }
 
 #[test]
