@@ -199,18 +199,20 @@ pub fn run(args: &BridgeArgs) -> Result<()> {
             args.check_interval
         );
     }
-    if !(args.reopen_timeout.is_finite() && args.reopen_timeout >= 0.0) {
+    // Finite, not negative, and within what a clock's duration holds (about 5.8e11 years).
+    let Ok(give_up_after) = Duration::try_from_secs_f64(args.reopen_timeout) else {
         anyhow::bail!(
-            "--reopen-timeout {} is not a number of seconds",
-            args.reopen_timeout
+            "--reopen-timeout {} is not a number of seconds (0 to {:.1e})",
+            args.reopen_timeout,
+            Duration::MAX.as_secs_f64()
         );
-    }
+    };
     let (path, baud) = (args.port.clone(), args.baud);
     let link = ReopeningLink::new(
         move || SerialLink::open(&path, baud).map_err(std::io::Error::other),
         ReopenPolicy {
             retry: Duration::from_millis(100),
-            give_up_after: Some(Duration::from_secs_f64(args.reopen_timeout)),
+            give_up_after: Some(give_up_after),
         },
     )
     .with_context(|| format!("cannot open serial port {}", args.port))?;
@@ -269,4 +271,42 @@ pub fn run(args: &BridgeArgs) -> Result<()> {
     }
     eprintln!("done: {}", bridge.stats());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(port: &str) -> BridgeArgs {
+        BridgeArgs {
+            port: port.to_string(),
+            reopen_timeout: 30.0,
+            baud: 1_000_000,
+            scene: None,
+            ids: None,
+            relay_edge: None,
+            check_interval: 1.0,
+            record: None,
+            frames: Some(1),
+        }
+    }
+
+    #[test]
+    fn a_reopen_timeout_no_clock_can_count_is_refused_before_the_port_is_opened() {
+        for t in [1e30, f64::MAX, f64::INFINITY, -1.0, f64::NAN] {
+            let a = BridgeArgs {
+                reopen_timeout: t,
+                ..args("/nonexistent/meshtwin-relay")
+            };
+            let err = format!("{:#}", run(&a).unwrap_err());
+            assert!(err.contains("--reopen-timeout"), "{t}: {err}");
+        }
+        // A large one a clock can count is taken; the port is then what is wrong.
+        let a = BridgeArgs {
+            reopen_timeout: 1e12,
+            ..args("/nonexistent/meshtwin-relay")
+        };
+        let err = format!("{:#}", run(&a).unwrap_err());
+        assert!(err.contains("cannot open serial port"), "{err}");
+    }
 }
