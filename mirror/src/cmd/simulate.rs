@@ -30,8 +30,8 @@ pub struct SimulateArgs {
     #[arg(long, default_value_t = 1_000_000)]
     pub baud: u32,
     /// Stop after this many seconds (default: run until killed).
-    #[arg(long)]
-    pub seconds: Option<f64>,
+    #[arg(long, value_name = "T")]
+    pub seconds: Option<Seconds>,
     /// Probability that a byte on a UART link arrives with one bit flipped (its frame then
     /// fails the CRC at the next module), from the start.
     #[arg(long, default_value_t = 0.0, value_parser = probability)]
@@ -111,11 +111,13 @@ impl FromStr for Seconds {
             .trim_end_matches('s')
             .parse()
             .map_err(|_| format!("{s:?} is not a time in seconds"))?;
-        if t.is_finite() && t >= 0.0 {
+        // Finite, not negative, and within what a clock's duration holds.
+        if Duration::try_from_secs_f64(t).is_ok() {
             Ok(Seconds(t))
         } else {
             Err(format!(
-                "{s:?} is not a time from the start (0 or more seconds)"
+                "{s:?} is not a time from the start (0 to {:.1e} seconds)",
+                Duration::MAX.as_secs_f64()
             ))
         }
     }
@@ -273,7 +275,7 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
         std::thread::sleep(Duration::from_millis(100));
         if args
             .seconds
-            .is_some_and(|s| started.elapsed().as_secs_f64() >= s)
+            .is_some_and(|s| started.elapsed().as_secs_f64() >= s.0)
         {
             break;
         }
@@ -286,6 +288,21 @@ pub fn run(args: &SimulateArgs) -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn times_no_clock_can_count_are_refused_when_parsed() {
+        for s in ["1e300", "1e20s", "inf", "NaN", "-0.5"] {
+            let err = s.parse::<Seconds>().unwrap_err();
+            assert!(err.contains("not a time from the start"), "{s}: {err}");
+        }
+        assert!("3@1e300".parse::<Unplug>().is_err());
+        assert!("3@1..1e300".parse::<Unplug>().is_err());
+        assert!("7:0,7:1@1e300".parse::<Swap>().is_err());
+        assert!("1:1e300".parse::<Reenumerate>().is_err());
+        // The largest time taken is one a duration holds.
+        let t: Seconds = "1e12".parse().unwrap();
+        assert_eq!(t.duration(), Duration::from_secs(1_000_000_000_000));
+    }
 
     #[test]
     fn fault_arguments_parse_and_refuse_nonsense() {
