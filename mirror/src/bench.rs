@@ -242,11 +242,15 @@ pub fn stream(scene: &Scene, frames: &[Frame], rate: Option<f64>) -> Result<Stre
     if frames.is_empty() {
         return Err(MirrorError::Source("no frame to stream".into()));
     }
+    // The last frame leaves `(n - 1) / r` after the first: a time a clock must count.
     if let Some(r) = rate
-        && !(r.is_finite() && r > 0.0)
+        && !(r.is_finite()
+            && r > 0.0
+            && Duration::try_from_secs_f64(frames.len() as f64 / r).is_ok())
     {
         return Err(MirrorError::Source(format!(
-            "stream rate must be positive, got {r}"
+            "stream rate must be positive, and {} frames at it a time a clock can count, got {r}",
+            frames.len()
         )));
     }
     on_loopback_pair(|a, b| stream_on(a, b, scene, frames, rate))

@@ -59,6 +59,11 @@ fn a_paced_stream_takes_at_least_its_frames_time() {
     assert!(s.seconds >= 0.18, "{s:?}");
     assert_eq!(s.rate, Some(50.0));
     assert!(stream(&wall(), &frames, Some(0.0)).is_err());
+    // So slow that the frames' times pass what a duration holds: refused, not a panic.
+    let err = stream(&wall(), &frames, Some(1e-300))
+        .unwrap_err()
+        .to_string();
+    assert!(err.contains("stream rate"), "{err}");
     assert!(stream(&wall(), &[], None).is_err());
 }
 
