@@ -96,11 +96,17 @@ fn path_json(what: &str, path: &std::path::Path) -> Result<String> {
     serde_json::to_string(s).map_err(|e| MirrorError::Config(e.to_string()))
 }
 
-/// Checks that a file the configuration names can be read, naming it if not.
+/// Checks that a file the configuration names can be read, naming it if not: it opens, and
+/// it is not a directory (which opens as well, and fails only when Zenoh reads it).
 fn check_readable(what: &str, path: &std::path::Path) -> Result<()> {
-    std::fs::File::open(path)
-        .map(drop)
-        .map_err(|e| MirrorError::Config(format!("{what} {}: {e}", path.display())))
+    let error =
+        |e: &dyn std::fmt::Display| MirrorError::Config(format!("{what} {}: {e}", path.display()));
+    let file = std::fs::File::open(path).map_err(|e| error(&e))?;
+    match file.metadata() {
+        Ok(m) if m.is_dir() => Err(error(&"is a directory, not a file")),
+        Ok(_) => Ok(()),
+        Err(e) => Err(error(&e)),
+    }
 }
 
 impl NetConfig {
@@ -234,6 +240,36 @@ mod tests {
         let err = c.to_zenoh().unwrap_err().to_string();
         assert!(err.contains("connect endpoint \"nonsense\""), "{err}");
         NetConfig::loopback(Some(7447), &[7448]).to_zenoh().unwrap();
+    }
+
+    #[test]
+    fn tls_files_and_a_users_file_that_are_directories_are_named() {
+        let dir = tempfile::tempdir().unwrap();
+        let pem = dir.path().join("a.pem");
+        std::fs::write(&pem, "not checked here").unwrap();
+        let with = |root_ca: &std::path::Path, users: Option<&std::path::Path>| NetConfig {
+            tls: Some(TlsFiles {
+                root_ca: root_ca.into(),
+                certificate: pem.clone(),
+                private_key: pem.clone(),
+            }),
+            users_file: users.map(Into::into),
+            ..Default::default()
+        };
+        let err = with(dir.path(), None).to_zenoh().unwrap_err().to_string();
+        assert!(
+            err.contains("TLS root CA") && err.contains("is a directory"),
+            "{err}"
+        );
+        let err = with(&pem, Some(dir.path()))
+            .to_zenoh()
+            .unwrap_err()
+            .to_string();
+        assert!(
+            err.contains("users file") && err.contains("is a directory"),
+            "{err}"
+        );
+        with(&pem, Some(&pem)).to_zenoh().unwrap();
     }
 
     #[test]
