@@ -35,6 +35,26 @@ pub enum Pace {
     Flood,
 }
 
+impl Pace {
+    /// The time between two frames of a [`Pace::Rate`] (`None` for the other paces); an
+    /// error for a rate that is not a positive number or so small that the clock cannot
+    /// count from now to its second frame.
+    pub fn period(self) -> Result<Option<Duration>> {
+        let Pace::Rate(hz) = self else {
+            return Ok(None);
+        };
+        match Duration::try_from_secs_f64(1.0 / hz) {
+            Ok(period) if hz > 0.0 && Instant::now().checked_add(period).is_some() => {
+                Ok(Some(period))
+            }
+            _ => Err(MirrorError::Source(format!(
+                "a frame rate of {hz} per second is not a positive rate whose period a clock \
+                 can count"
+            ))),
+        }
+    }
+}
+
 /// Studio B's side: whose frames it mirrors and how it reconstructs them.
 #[derive(Clone, Debug)]
 pub struct MirrorConfig {
@@ -299,6 +319,7 @@ pub fn run_source(
     join_timeout: Duration,
     drain: Duration,
 ) -> Result<SourceRun> {
+    let period = pace.period()?;
     let presence = Presence::watch(session)?;
     let local = LocalStudio::open(session, key.clone(), source.scene())?;
     for k in mirror.into_iter().chain(also) {
@@ -346,13 +367,20 @@ pub fn run_source(
     };
     while let Some(frame) = source.next_frame()? {
         match pace {
-            Pace::Rate(hz) => {
+            Pace::Rate(_) => {
                 let now = Instant::now();
                 if next_due > now {
                     let got = receive(&mut run, &index, next_due)?;
                     waiting = waiting.saturating_sub(got);
                 }
-                next_due += Duration::from_secs_f64(1.0 / hz);
+                next_due = next_due
+                    .checked_add(period.unwrap_or_default())
+                    .ok_or_else(|| {
+                        MirrorError::Source(format!(
+                            "frame {}: the clock cannot count to the next frame's time",
+                            frame.seq.unwrap_or_default()
+                        ))
+                    })?;
             }
             Pace::Lockstep | Pace::Flood => {}
         }

@@ -7,6 +7,7 @@ use std::time::Duration;
 use meshtwin::generate::wall;
 use meshtwin::measure::displaced;
 use meshtwin::{Frame, Reading, Scene};
+use meshtwin_mirror::demo::{Pace, run_source};
 use meshtwin_mirror::net::{
     self, Kind, LocalStudio, NetConfig, Presence, PresenceEvent, RemoteStudio, Stamp, StudioKey,
 };
@@ -192,4 +193,35 @@ fn presence_follows_the_studio() {
         watch.recv_timeout(WAIT).unwrap(),
         Some(PresenceEvent::Left(key("a")))
     );
+}
+
+#[test]
+fn a_source_paced_at_a_rate_no_clock_can_count_is_refused_before_it_publishes() {
+    let port = net::free_loopback_port().unwrap();
+    let a = net::open(&NetConfig::loopback(Some(port), &[])).unwrap();
+    for hz in [1e-300, 1e-19, 0.0, -5.0, f64::NAN] {
+        let mut source = Sculptor::new(wall(), 2, 10.0, 0.12).unwrap();
+        let err = run_source(
+            &a,
+            &key("studio-a"),
+            &mut source,
+            Pace::Rate(hz),
+            None,
+            &[],
+            WAIT,
+            Duration::ZERO,
+        )
+        .err()
+        .unwrap_or_else(|| panic!("rate {hz} was taken"))
+        .to_string();
+        assert!(err.contains("frame rate of"), "{hz}: {err}");
+        // Nothing was read from the source.
+        assert_eq!(source.next_frame().unwrap().map(|f| f.seq), Some(Some(0)));
+    }
+    // A fast rate is a period of nearly nothing, taken.
+    assert_eq!(
+        Pace::Rate(1e300).period().unwrap(),
+        Some(Duration::from_secs(0))
+    );
+    assert_eq!(Pace::Flood.period().unwrap(), None);
 }
