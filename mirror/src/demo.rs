@@ -55,6 +55,24 @@ impl Pace {
     }
 }
 
+/// Refuses a studio whose own key is one of the studios it listens to: it would publish
+/// under that studio's prefix (two publishers of one studio), answer its late joiners, and
+/// hold its presence token, so that studio's leaving would never be seen.
+fn distinct<'a>(
+    role: &str,
+    own: &StudioKey,
+    others: impl IntoIterator<Item = &'a StudioKey>,
+) -> Result<()> {
+    match others.into_iter().find(|k| *k == own) {
+        Some(k) => Err(MirrorError::Config(format!(
+            "the {role} {} listens to {}, its own key: give the two studios different names",
+            own.prefix(),
+            k.prefix()
+        ))),
+        None => Ok(()),
+    }
+}
+
 /// Studio B's side: whose frames it mirrors and how it reconstructs them.
 #[derive(Clone, Debug)]
 pub struct MirrorConfig {
@@ -102,6 +120,7 @@ pub fn run_mirror(
     mut view: Option<&mut (dyn View + 'static)>,
     stop: &AtomicBool,
 ) -> Result<MirrorSummary> {
+    distinct("mirror", &config.own, [&config.source])?;
     let presence = Presence::watch(session)?;
     let remote = RemoteStudio::join(session, config.source.clone(), config.join_timeout)?;
     let scene = remote.scene().clone();
@@ -232,6 +251,7 @@ pub fn run_actuated(
     studio: &mut dyn ActuatedStudio,
     stop: &AtomicBool,
 ) -> Result<ActuatedSummary> {
+    distinct("actuated studio", &config.own, [&config.follow])?;
     let presence = Presence::watch(session)?;
     let remote = RemoteStudio::join(session, config.follow.clone(), config.join_timeout)?;
     let geometry = remote.geometry()?;
@@ -320,6 +340,7 @@ pub fn run_source(
     drain: Duration,
 ) -> Result<SourceRun> {
     let period = pace.period()?;
+    distinct("source", key, mirror.into_iter().chain(also))?;
     let presence = Presence::watch(session)?;
     let local = LocalStudio::open(session, key.clone(), source.scene())?;
     for k in mirror.into_iter().chain(also) {

@@ -7,7 +7,7 @@ use std::time::Duration;
 use meshtwin::generate::wall;
 use meshtwin::measure::displaced;
 use meshtwin::{Frame, Reading, Scene};
-use meshtwin_mirror::demo::{Pace, run_source};
+use meshtwin_mirror::demo::{MirrorConfig, Pace, run_mirror, run_source};
 use meshtwin_mirror::net::{
     self, Kind, LocalStudio, NetConfig, Presence, PresenceEvent, RemoteStudio, Stamp, StudioKey,
 };
@@ -224,4 +224,39 @@ fn a_source_paced_at_a_rate_no_clock_can_count_is_refused_before_it_publishes() 
         Some(Duration::from_secs(0))
     );
     assert_eq!(Pace::Flood.period().unwrap(), None);
+}
+
+#[test]
+fn a_studio_that_names_itself_as_the_studio_it_listens_to_is_refused() {
+    let port = net::free_loopback_port().unwrap();
+    let a = net::open(&NetConfig::loopback(Some(port), &[])).unwrap();
+    let config = MirrorConfig {
+        source: key("studio-a"),
+        own: key("studio-a"),
+        options: meshtwin::Options::default(),
+        join_timeout: Duration::from_millis(200),
+        latest_only: false,
+    };
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let err = run_mirror(&a, &config, None, &stop)
+        .expect_err("a mirror of itself ran")
+        .to_string();
+    assert!(
+        err.contains("its own key") && err.contains("meshtwin/studio-a/wall"),
+        "{err}"
+    );
+    let mut source = Sculptor::new(wall(), 2, 10.0, 0.12).unwrap();
+    let err = run_source(
+        &a,
+        &key("studio-a"),
+        &mut source,
+        Pace::Flood,
+        Some(&key("studio-a")),
+        &[],
+        Duration::from_millis(200),
+        Duration::ZERO,
+    )
+    .expect_err("a source waiting for itself ran")
+    .to_string();
+    assert!(err.contains("its own key"), "{err}");
 }
