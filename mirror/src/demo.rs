@@ -207,6 +207,10 @@ pub struct ActuatedSummary {
     /// Geometries passed over because a newer one had come meanwhile (studio C follows the
     /// latest shape, not a queue of old ones).
     pub skipped: u64,
+    /// Geometries this studio's mesh cannot take (its retarget refused them with a library
+    /// error: a shape off its anchors, collapsed, out of the modules' reach), each logged
+    /// with why and passed over; the mesh keeps its last targets.
+    pub refused: u64,
     /// RMS distance from every member polyline point of the achieved shapes to the surface of
     /// the geometries followed, metres; `None` when none was comparable.
     pub tracking_rms: Option<f64>,
@@ -243,8 +247,9 @@ impl Pooled {
 
 /// Studio C: follows `config.follow`'s geometry: for each, asks `studio` for its target
 /// band extensions, publishes them under `config.own`'s `targets`, and compares the shape
-/// its mesh reached with the geometry it followed. Runs until `stop` is set or the followed
-/// studio leaves.
+/// its mesh reached with the geometry it followed. A geometry whose retarget fails with
+/// [`MirrorError::Mesh`] is refused and counted ([`ActuatedSummary::refused`]); any other
+/// error of `studio` ends the run. Runs until `stop` is set or the followed studio leaves.
 pub fn run_actuated(
     session: &Session,
     config: &ActuatedConfig,
@@ -279,7 +284,17 @@ pub fn run_actuated(
             summary.skipped += 1;
         }
         let arrived = Instant::now();
-        let targets = studio.retarget(remote.scene(), &m.value)?;
+        // A geometry from the network that this mesh cannot take is data, not a failure of
+        // the studio: it is refused and the next one followed.
+        let targets = match studio.retarget(remote.scene(), &m.value) {
+            Ok(t) => t,
+            Err(e @ MirrorError::Mesh { .. }) => {
+                tracing::warn!(seq = m.stamp.seq, "studio C cannot follow a geometry: {e}");
+                summary.refused += 1;
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
         own.publish_targets(&targets, m.stamp.seq, m.stamp.frame_sent_ns)?;
         let achieved = studio.achieved()?;
         summary.follow_seconds.push(arrived.elapsed().as_secs_f64());

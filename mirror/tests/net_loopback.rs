@@ -7,7 +7,9 @@ use std::time::Duration;
 use meshtwin::generate::wall;
 use meshtwin::measure::displaced;
 use meshtwin::{Frame, Reading, Scene};
-use meshtwin_mirror::demo::{MirrorConfig, Pace, run_mirror, run_source};
+use meshtwin_mirror::demo::{
+    ActuatedConfig, MirrorConfig, Pace, run_actuated, run_mirror, run_source,
+};
 use meshtwin_mirror::net::{
     self, Kind, LocalStudio, NetConfig, Presence, PresenceEvent, RemoteStudio, Stamp, StudioKey,
 };
@@ -259,4 +261,87 @@ fn a_studio_that_names_itself_as_the_studio_it_listens_to_is_refused() {
     .expect_err("a source waiting for itself ran")
     .to_string();
     assert!(err.contains("its own key"), "{err}");
+}
+
+/// A studio C whose mesh takes a geometry's own readings (the library's `measure`, which
+/// refuses shapes its modules cannot take) and reaches it exactly; it tells each retarget's
+/// outcome on `tried`.
+struct Measuring {
+    scene: Scene,
+    tried: std::sync::mpsc::Sender<bool>,
+    reached: Option<meshtwin::Geometry>,
+}
+
+impl meshtwin_mirror::studio::ActuatedStudio for Measuring {
+    fn scene(&self) -> &Scene {
+        &self.scene
+    }
+
+    fn retarget(
+        &mut self,
+        _source: &Scene,
+        geometry: &meshtwin::Geometry,
+    ) -> meshtwin_mirror::Result<Frame> {
+        let r = meshtwin::measure::measure(&self.scene, geometry)
+            .map_err(|e| meshtwin_mirror::MirrorError::mesh("measuring the target", e));
+        if r.is_ok() {
+            self.reached = Some(geometry.clone());
+        }
+        let _ = self.tried.send(r.is_ok());
+        r
+    }
+
+    fn achieved(&mut self) -> meshtwin_mirror::Result<meshtwin::Geometry> {
+        Ok(self.reached.clone().expect("a geometry was taken"))
+    }
+}
+
+#[test]
+fn a_geometry_the_actuated_mesh_cannot_take_is_refused_and_the_next_followed() {
+    let (a, b) = pair();
+    let scene = wall();
+    let mirror = LocalStudio::open(&a, key("studio-b"), &scene).unwrap();
+    let (tried, outcomes) = std::sync::mpsc::channel();
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let config = ActuatedConfig {
+        follow: key("studio-b"),
+        own: key("studio-c"),
+        join_timeout: WAIT,
+    };
+    let good = displaced(&scene, |_| 0.0).unwrap();
+    // The wall collapsed onto one point: a geometry of the scene's layout, finite, but no
+    // T-Module is that short.
+    let mut collapsed = good.clone();
+    for p in collapsed
+        .vertices
+        .iter_mut()
+        .chain(collapsed.members.iter_mut().flatten())
+    {
+        *p = [0.0; 3];
+    }
+    let summary = std::thread::scope(|s| {
+        let c = s.spawn(|| {
+            let mut studio = Measuring {
+                scene: scene.clone(),
+                tried,
+                reached: None,
+            };
+            run_actuated(&b, &config, &mut studio, &stop)
+        });
+        wait_present(&a, &key("studio-c"));
+        mirror.publish_geometry(&collapsed, 0, None).unwrap();
+        assert_eq!(outcomes.recv_timeout(WAIT), Ok(false));
+        mirror.publish_geometry(&good, 1, None).unwrap();
+        let followed = outcomes.recv_timeout(WAIT);
+        // Studio B leaves; C ends.
+        drop(mirror);
+        assert_eq!(
+            followed,
+            Ok(true),
+            "studio C stopped at the geometry it refused"
+        );
+        c.join().unwrap()
+    })
+    .unwrap();
+    assert_eq!((summary.refused, summary.frames), (1, 1), "{summary:?}");
 }

@@ -24,7 +24,10 @@ pub trait ActuatedStudio: Send {
 
     /// The target readings (band extensions, a `meshtwin/frame@1`) for this studio's mesh to
     /// take `geometry`, the shape of a mesh of scene `source` (another topology or size is
-    /// fine), published under `meshtwin/<studio>/<mesh>/targets`.
+    /// fine), published under `meshtwin/<studio>/<mesh>/targets`. A geometry this mesh cannot
+    /// take is a [`MirrorError::Mesh`] (the library's error, before anything is driven):
+    /// [`crate::demo::run_actuated`] refuses that geometry and goes on; any other error (the
+    /// mesh's own link failing) ends the studio.
     fn retarget(&mut self, source: &Scene, geometry: &Geometry) -> Result<Frame>;
 
     /// The shape the actuated mesh reached after the last targets, reconstructed from its own
