@@ -35,6 +35,44 @@ pub enum Pace {
     Flood,
 }
 
+impl Pace {
+    /// The time between two frames of a [`Pace::Rate`] (`None` for the other paces); an
+    /// error for a rate that is not a positive number or so small that the clock cannot
+    /// count from now to its second frame.
+    pub fn period(self) -> Result<Option<Duration>> {
+        let Pace::Rate(hz) = self else {
+            return Ok(None);
+        };
+        match Duration::try_from_secs_f64(1.0 / hz) {
+            Ok(period) if hz > 0.0 && Instant::now().checked_add(period).is_some() => {
+                Ok(Some(period))
+            }
+            _ => Err(MirrorError::Source(format!(
+                "a frame rate of {hz} per second is not a positive rate whose period a clock \
+                 can count"
+            ))),
+        }
+    }
+}
+
+/// Refuses a studio whose own key is one of the studios it listens to: it would publish
+/// under that studio's prefix (two publishers of one studio), answer its late joiners, and
+/// hold its presence token, so that studio's leaving would never be seen.
+fn distinct<'a>(
+    role: &str,
+    own: &StudioKey,
+    others: impl IntoIterator<Item = &'a StudioKey>,
+) -> Result<()> {
+    match others.into_iter().find(|k| *k == own) {
+        Some(k) => Err(MirrorError::Config(format!(
+            "the {role} {} listens to {}, its own key: give the two studios different names",
+            own.prefix(),
+            k.prefix()
+        ))),
+        None => Ok(()),
+    }
+}
+
 /// Studio B's side: whose frames it mirrors and how it reconstructs them.
 #[derive(Clone, Debug)]
 pub struct MirrorConfig {
@@ -82,6 +120,7 @@ pub fn run_mirror(
     mut view: Option<&mut (dyn View + 'static)>,
     stop: &AtomicBool,
 ) -> Result<MirrorSummary> {
+    distinct("mirror", &config.own, [&config.source])?;
     let presence = Presence::watch(session)?;
     let remote = RemoteStudio::join(session, config.source.clone(), config.join_timeout)?;
     let scene = remote.scene().clone();
@@ -168,6 +207,10 @@ pub struct ActuatedSummary {
     /// Geometries passed over because a newer one had come meanwhile (studio C follows the
     /// latest shape, not a queue of old ones).
     pub skipped: u64,
+    /// Geometries this studio's mesh cannot take (its retarget refused them with a library
+    /// error: a shape off its anchors, collapsed, out of the modules' reach), each logged
+    /// with why and passed over; the mesh keeps its last targets.
+    pub refused: u64,
     /// RMS distance from every member polyline point of the achieved shapes to the surface of
     /// the geometries followed, metres; `None` when none was comparable.
     pub tracking_rms: Option<f64>,
@@ -204,14 +247,16 @@ impl Pooled {
 
 /// Studio C: follows `config.follow`'s geometry: for each, asks `studio` for its target
 /// band extensions, publishes them under `config.own`'s `targets`, and compares the shape
-/// its mesh reached with the geometry it followed. Runs until `stop` is set or the followed
-/// studio leaves.
+/// its mesh reached with the geometry it followed. A geometry whose retarget fails with
+/// [`MirrorError::Mesh`] is refused and counted ([`ActuatedSummary::refused`]); any other
+/// error of `studio` ends the run. Runs until `stop` is set or the followed studio leaves.
 pub fn run_actuated(
     session: &Session,
     config: &ActuatedConfig,
     studio: &mut dyn ActuatedStudio,
     stop: &AtomicBool,
 ) -> Result<ActuatedSummary> {
+    distinct("actuated studio", &config.own, [&config.follow])?;
     let presence = Presence::watch(session)?;
     let remote = RemoteStudio::join(session, config.follow.clone(), config.join_timeout)?;
     let geometry = remote.geometry()?;
@@ -239,7 +284,17 @@ pub fn run_actuated(
             summary.skipped += 1;
         }
         let arrived = Instant::now();
-        let targets = studio.retarget(remote.scene(), &m.value)?;
+        // A geometry from the network that this mesh cannot take is data, not a failure of
+        // the studio: it is refused and the next one followed.
+        let targets = match studio.retarget(remote.scene(), &m.value) {
+            Ok(t) => t,
+            Err(e @ MirrorError::Mesh { .. }) => {
+                tracing::warn!(seq = m.stamp.seq, "studio C cannot follow a geometry: {e}");
+                summary.refused += 1;
+                continue;
+            }
+            Err(e) => return Err(e),
+        };
         own.publish_targets(&targets, m.stamp.seq, m.stamp.frame_sent_ns)?;
         let achieved = studio.achieved()?;
         summary.follow_seconds.push(arrived.elapsed().as_secs_f64());
@@ -299,6 +354,8 @@ pub fn run_source(
     join_timeout: Duration,
     drain: Duration,
 ) -> Result<SourceRun> {
+    let period = pace.period()?;
+    distinct("source", key, mirror.into_iter().chain(also))?;
     let presence = Presence::watch(session)?;
     let local = LocalStudio::open(session, key.clone(), source.scene())?;
     for k in mirror.into_iter().chain(also) {
@@ -346,13 +403,20 @@ pub fn run_source(
     };
     while let Some(frame) = source.next_frame()? {
         match pace {
-            Pace::Rate(hz) => {
+            Pace::Rate(_) => {
                 let now = Instant::now();
                 if next_due > now {
                     let got = receive(&mut run, &index, next_due)?;
                     waiting = waiting.saturating_sub(got);
                 }
-                next_due += Duration::from_secs_f64(1.0 / hz);
+                next_due = next_due
+                    .checked_add(period.unwrap_or_default())
+                    .ok_or_else(|| {
+                        MirrorError::Source(format!(
+                            "frame {}: the clock cannot count to the next frame's time",
+                            frame.seq.unwrap_or_default()
+                        ))
+                    })?;
             }
             Pace::Lockstep | Pace::Flood => {}
         }
