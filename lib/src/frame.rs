@@ -107,6 +107,28 @@ impl Frame {
     }
 }
 
+impl Frame {
+    /// Replaces every reading `scene`'s modules cannot give (the range [`Frame::check`]
+    /// refuses) by a missing one, and says which: `(edge, what is wrong)`, in edge order. For
+    /// a frame that comes from a relay, where one module reporting an impossible value (a
+    /// damaged ladder, a misread probe) would otherwise make [`Frame::check`] refuse the whole
+    /// frame and lose every other module's reading with it. A frame with another edge count
+    /// than the scene's is left as it is ([`Frame::check`] names that).
+    pub fn drop_impossible(&mut self, scene: &Scene) -> Vec<(usize, String)> {
+        if self.edges.len() != scene.edge_count() {
+            return Vec::new();
+        }
+        let mut dropped = Vec::new();
+        for (e, r) in self.edges.iter_mut().enumerate() {
+            if let Some(problem) = r.as_ref().and_then(|r| reading_problem(r, scene)) {
+                *r = None;
+                dropped.push((e, problem));
+            }
+        }
+        dropped
+    }
+}
+
 /// What makes `reading` impossible for `scene`'s modules, or `None` when a frame may hold it:
 /// a non-finite value, a length not longer than the rigid parts or above `max_length` plus
 /// twice the travel (the longest the band bound allows),
@@ -233,6 +255,33 @@ mod tests {
             .check(&s)
             .unwrap();
         assert!((bands.sensed(p).length(p) - longest).abs() < 1e-12);
+    }
+
+    #[test]
+    fn impossible_readings_are_dropped_one_by_one_and_named() {
+        let s = scene();
+        let good = Reading::Bands {
+            outer: [0.05, 0.06],
+            inner: None,
+        };
+        // 0.655 m, the most the wire carries, is beyond twice the travel.
+        let bad = Reading::Bands {
+            outer: [0.655, 0.06],
+            inner: None,
+        };
+        let mut f = Frame::new(0.0, vec![Some(bad), Some(good.clone())]);
+        assert!(f.check(&s).is_err());
+        let dropped = f.drop_impossible(&s);
+        assert_eq!(dropped.len(), 1);
+        assert_eq!(dropped[0].0, 0);
+        assert!(dropped[0].1.contains("impossible"), "{}", dropped[0].1);
+        assert_eq!(f.edges, vec![None, Some(good)]);
+        f.check(&s).unwrap();
+        // Nothing more to drop; a frame of another edge count is left to check.
+        assert!(f.drop_impossible(&s).is_empty());
+        let mut short = Frame::new(0.0, vec![Some(Reading::Length { length: 50.0 })]);
+        assert!(short.drop_impossible(&s).is_empty());
+        assert!(short.edges[0].is_some());
     }
 
     #[test]

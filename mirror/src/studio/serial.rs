@@ -64,6 +64,8 @@ pub struct SerialSource {
     frames: u64,
     next: u64,
     script: Option<Script>,
+    /// Readings dropped because no module can give them ([`Frame::drop_impossible`]).
+    impossible_readings: u64,
     // Declared last: the simulation stops after the bridge is gone.
     _sim: Option<SimRelay>,
 }
@@ -163,6 +165,7 @@ impl SerialSource {
             frames,
             next: 0,
             script: None,
+            impossible_readings: 0,
             _sim: None,
         })
     }
@@ -170,6 +173,12 @@ impl SerialSource {
     /// The bridge's counters (CRC errors, timeouts, missing readings, ...).
     pub fn stats(&self) -> Stats {
         self.bridge.stats()
+    }
+
+    /// How many readings were dropped because no module of the scene can give them (each
+    /// also logged, naming its frame, edge and value): the rest of their frames went on.
+    pub fn impossible_readings(&self) -> u64 {
+        self.impossible_readings
     }
 }
 
@@ -198,6 +207,12 @@ impl FrameSource for SerialSource {
         }
         let mut frame = f.frame;
         frame.seq = Some(k);
+        // One module reporting what no module can (a damaged ladder, a misread probe) costs
+        // its own reading, not the frame: the studios would refuse the frame whole.
+        for (e, problem) in frame.drop_impossible(&self.scene) {
+            self.impossible_readings += 1;
+            tracing::warn!("studio A: frame {k}: edge {e}'s reading dropped: {problem}");
+        }
         if let Some(s) = &mut self.script {
             s.designed = Some(s.sculptor.designed_at(k)?);
         }
