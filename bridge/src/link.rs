@@ -96,6 +96,9 @@ pub struct ReopeningLink<L, F> {
     link: Option<L>,
     policy: ReopenPolicy,
     gone_since: Option<Instant>,
+    /// Since when every read or write has failed, across reopens: a port that opens again
+    /// but fails at once is one outage, which the give-up limit counts from its start.
+    failing_since: Option<Instant>,
     next_try: Instant,
     attempts: u32,
     last_error: String,
@@ -112,6 +115,7 @@ impl<L: Link, F: FnMut() -> io::Result<L>> ReopeningLink<L, F> {
             link: Some(link),
             policy,
             gone_since: None,
+            failing_since: None,
             next_try: Instant::now(),
             attempts: 0,
             last_error: String::new(),
@@ -124,16 +128,32 @@ impl<L: Link, F: FnMut() -> io::Result<L>> ReopeningLink<L, F> {
         self.link.is_some()
     }
 
-    fn lose(&mut self, e: &io::Error) {
+    /// The port failed: it is closed, to be opened again. The first failure of an outage is
+    /// retried at once; a port that fails again after opening is retried at the policy's
+    /// pace, and past the give-up limit (counted from the outage's first failure) the error
+    /// is returned.
+    fn lose(&mut self, e: &io::Error) -> io::Result<()> {
         tracing::warn!("relay port lost: {e}");
         self.link = None;
         let now = Instant::now();
-        self.gone_since = Some(now);
-        self.next_try = now;
-        self.attempts = 0;
+        let first = self.failing_since.is_none();
+        let since = *self.failing_since.get_or_insert(now);
+        self.gone_since = Some(since);
+        self.next_try = if first { now } else { now + self.policy.retry };
         self.events.push(LinkEvent::Lost {
             error: e.to_string(),
         });
+        match self.policy.give_up_after {
+            Some(limit) if since.elapsed() >= limit => Err(io::Error::new(
+                io::ErrorKind::NotConnected,
+                format!(
+                    "the relay's port has failed for {:.1} s: it opens again, but reading or \
+                     writing fails ({e})",
+                    since.elapsed().as_secs_f64()
+                ),
+            )),
+            _ => Ok(()),
+        }
     }
 
     /// Tries to open the port again if it is gone and an attempt is due; an error once the
@@ -184,9 +204,12 @@ impl<L: Link, F: FnMut() -> io::Result<L>> Link for ReopeningLink<L, F> {
         self.try_reopen()?;
         match self.link.as_mut() {
             Some(link) => match link.read_timeout(buf, timeout) {
-                Ok(n) => Ok(n),
+                Ok(n) => {
+                    self.failing_since = None;
+                    Ok(n)
+                }
                 Err(e) => {
-                    self.lose(&e);
+                    self.lose(&e)?;
                     Ok(0)
                 }
             },
@@ -200,10 +223,11 @@ impl<L: Link, F: FnMut() -> io::Result<L>> Link for ReopeningLink<L, F> {
 
     fn write_all_bytes(&mut self, bytes: &[u8]) -> io::Result<()> {
         self.try_reopen()?;
-        if let Some(link) = self.link.as_mut()
-            && let Err(e) = link.write_all_bytes(bytes)
-        {
-            self.lose(&e);
+        if let Some(link) = self.link.as_mut() {
+            match link.write_all_bytes(bytes) {
+                Ok(()) => self.failing_since = None,
+                Err(e) => self.lose(&e)?,
+            }
         }
         Ok(())
     }
@@ -467,6 +491,36 @@ mod tests {
             text.contains("gone for") && text.contains("no such device"),
             "{text}"
         );
+        // A port missing at the start is an error at once (below); first, a port that opens
+        // again every time but fails at once is one outage, paced and given up on.
+        let opens = std::rc::Rc::new(std::cell::Cell::new(0u32));
+        let counted = opens.clone();
+        let (first, relay) = pipe();
+        let mut first = Some(first);
+        drop(relay);
+        let mut flapping = ReopeningLink::new(
+            move || {
+                counted.set(counted.get() + 1);
+                // Every port it opens is one whose far end is gone: its reads fail.
+                Ok(first.take().unwrap_or_else(|| pipe().0))
+            },
+            ReopenPolicy {
+                retry: Duration::from_millis(10),
+                give_up_after: Some(Duration::from_millis(100)),
+            },
+        )
+        .unwrap();
+        let started = Instant::now();
+        let err = loop {
+            match flapping.read_timeout(&mut buf, Duration::from_millis(5)) {
+                Ok(_) => assert!(started.elapsed() < Duration::from_secs(5), "never gave up"),
+                Err(e) => break e,
+            }
+        };
+        assert_eq!(err.kind(), io::ErrorKind::NotConnected);
+        assert!(err.to_string().contains("opens again"), "{err}");
+        // Paced: about one open per retry over the 100 ms, not one per read.
+        assert!(opens.get() <= 30, "{} opens", opens.get());
         // A port missing at the start is an error at once.
         assert!(
             ReopeningLink::<PipeEnd, _>::new(
