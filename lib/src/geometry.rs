@@ -231,12 +231,8 @@ impl Geometry {
         self.check_member_ends(scene)
     }
 
-    /// Checks that every member's first and last points lie within [`MEMBER_END_TOLERANCE`]
-    /// of the centres of its edge's first and second vertices: the part of
-    /// [`Geometry::check`] that tells a geometry of another scene with the same counts. The
-    /// counts must match the scene's (an error otherwise); the members may have any number of
-    /// points from two.
-    pub fn check_member_ends(&self, scene: &crate::Scene) -> Result<()> {
+    /// As many vertices and members as the scene has vertices and edges.
+    fn check_counts(&self, scene: &crate::Scene) -> Result<()> {
         if self.vertices.len() != scene.vertices.len() || self.members.len() != scene.edge_count() {
             return Err(Error::invalid(
                 "geometry",
@@ -249,6 +245,16 @@ impl Geometry {
                 ),
             ));
         }
+        Ok(())
+    }
+
+    /// Checks that every member's first and last points lie within [`MEMBER_END_TOLERANCE`]
+    /// of the centres of its edge's first and second vertices: the part of
+    /// [`Geometry::check`] that tells a geometry of another scene with the same counts. The
+    /// counts must match the scene's (an error otherwise); the members may have any number of
+    /// points from two.
+    pub fn check_member_ends(&self, scene: &crate::Scene) -> Result<()> {
+        self.check_counts(scene)?;
         let distance = |a: [f64; 3], b: [f64; 3]| {
             ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2) + (a[2] - b[2]).powi(2)).sqrt()
         };
@@ -310,18 +316,7 @@ impl Geometry {
     /// its coordinates are already finite from [`Geometry::read`].)
     pub fn check_layout(&self, scene: &crate::Scene) -> Result<()> {
         scene.validate()?;
-        if self.vertices.len() != scene.vertices.len() || self.members.len() != scene.edge_count() {
-            return Err(Error::invalid(
-                "geometry",
-                format!(
-                    "has {} vertices and {} members; the scene has {} vertices and {} edges",
-                    self.vertices.len(),
-                    self.members.len(),
-                    scene.vertices.len(),
-                    scene.edge_count()
-                ),
-            ));
-        }
+        self.check_counts(scene)?;
         let p = &scene.module;
         let points = p.layout(p.span_min(), p.span_min()).point_count();
         if let Some((e, m)) = self
