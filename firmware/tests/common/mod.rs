@@ -120,15 +120,7 @@ pub fn message_strategy() -> impl Strategy<Value = Message> {
             })
         }),
         (1u8..=7, any::<u32>()).prop_map(|(k, value)| {
-            let key = [
-                ConfigKey::Oversample,
-                ConfigKey::SettleUs,
-                ConfigKey::ConfirmScans,
-                ConfigKey::ScanPeriodUs,
-                ConfigKey::HelloPeriodMs,
-                ConfigKey::MaxSpeedUmPerS,
-                ConfigKey::GainPerMille,
-            ][k as usize - 1];
+            let key = meshtwin_firmware::config::Settings::KEYS[k as usize - 1];
             Message::Configure { key, value }
         }),
         query_strategy()
