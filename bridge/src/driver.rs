@@ -1,12 +1,12 @@
 //! The thin driver: the firmware crate's sans-I/O [`Requester`] and [`Enumerator`] run over a
 //! [`Link`] on the wall clock, giving a mesh map and then one [`Frame`] per sweep.
 
-use std::collections::{HashMap, VecDeque};
+use std::collections::{BTreeMap, HashMap, VecDeque};
 use std::time::{Duration, Instant};
 
 use meshtwin::{Frame, Sensors};
 use meshtwin_firmware::host::{
-    Enumerator, Event, MeshMap, RequestError, Requester, RequesterConfig,
+    Enumerator, Event, MapProblem, MeshMap, RequestError, Requester, RequesterConfig,
 };
 use meshtwin_firmware::packet::{
     Hops, Lengths, Message, NeighbourTable, Query, Record, RecordData, Targets, sweep_flags,
@@ -59,6 +59,10 @@ pub struct BridgeConfig {
 
 /// Soonest a health check follows the last one when a frame looks wrong, microseconds.
 pub const CHECK_SOON_US: u64 = 100_000;
+
+/// Enumerations [`Bridge::connect`] repeats, a hello period apart, while the map has a link
+/// listed from one end only (neighbour tables read before every hello was heard).
+pub const SETTLE_ENUMERATIONS: usize = 3;
 
 impl Default for BridgeConfig {
     fn default() -> Self {
@@ -274,6 +278,25 @@ impl<L: Link> Bridge<L> {
         let relay = relay.ok_or(BridgeError::NoRelay(config.connect_attempts.max(1)))?;
         tracing::info!("relay {relay:#018x} answered");
         b.enumerate()?;
+        // Tables read just after power-up may not have heard every neighbour yet (a module
+        // that started later, a hello lost on a cable): a link listed from one end only is
+        // read again after a hello period, a few times, before the map is taken as it is.
+        for _ in 0..SETTLE_ENUMERATIONS {
+            let one_sided = b.one_sided_links();
+            if one_sided == 0 {
+                break;
+            }
+            tracing::info!(
+                "{one_sided} link(s) listed from one end only: enumerating again after a hello period"
+            );
+            let until = b.now_us().saturating_add(b.config.hello_period_us);
+            while b.now_us() < until {
+                let left = until.saturating_sub(b.now_us());
+                b.pump(Duration::from_micros(left))?;
+                b.events.clear();
+            }
+            b.enumerate()?;
+        }
         b.last_check_us = b.now_us();
         b.next_check_us = b
             .last_check_us
@@ -440,6 +463,21 @@ impl<L: Link> Bridge<L> {
             self.unreached.len()
         );
         Ok(self.map.modules.len())
+    }
+
+    /// Links of the map listed from one end only (`MeshMap::problems`).
+    fn one_sided_links(&self) -> usize {
+        let tables: BTreeMap<u64, NeighbourTable> = self
+            .map
+            .modules
+            .iter()
+            .map(|(&id, m)| (id, m.neighbours))
+            .collect();
+        self.map
+            .problems(&tables)
+            .iter()
+            .filter(|p| matches!(p, MapProblem::OneSided { .. }))
+            .count()
     }
 
     /// The mesh as enumerated: module IDs, breadth-first routes and neighbour tables.

@@ -358,3 +358,42 @@ fn garbage_from_the_relay_fails_connect_cleanly() {
     );
     writer.join().unwrap();
 }
+
+#[test]
+fn tables_read_before_every_hello_was_heard_are_read_again_at_connect() {
+    use meshtwin_bridge::Fault;
+    let t = Topology::quad_grid(3, 3);
+    // A cable between two modules, neither the relay.
+    let (i, p, j) = t
+        .modules
+        .iter()
+        .enumerate()
+        .filter(|&(i, _)| i != t.relay)
+        .find_map(|(i, m)| {
+            m.ports.iter().enumerate().find_map(|(p, l)| {
+                l.as_ref()
+                    .filter(|l| l.module != t.relay)
+                    .map(|l| (i, p as u8, l.module))
+            })
+        })
+        .unwrap();
+    let (host, relay_end) = pipe();
+    let sim = start_sim_on_link(t.clone(), SimConfig::default(), relay_end).unwrap();
+    // Module j restarts while nothing gets from i to j on that cable: i's table lists j, j's
+    // has nothing there, until the cable is whole again 300 ms on and j's next hello asks i.
+    sim.set_link_faults(i, p, 0.0, 1.0);
+    sim.inject(Fault::Restart { module: j });
+    sim.schedule(
+        std::time::Duration::from_millis(300),
+        Fault::Replug { module: i },
+    );
+    let b = Bridge::connect(host, BridgeConfig::default()).unwrap();
+    let tables = b
+        .map()
+        .modules
+        .iter()
+        .map(|(&id, m)| (id, m.neighbours))
+        .collect();
+    assert_eq!(b.map().problems(&tables), vec![]);
+    assert_map_matches(&b, &t);
+}
