@@ -226,30 +226,39 @@ fn records_lost_to_a_full_buffer_mark_the_sweep_incomplete() {
     );
 }
 
+/// A module that has heard a neighbour's hello on ports 0 and 1 (IDs 2 and 3), its answers
+/// drained.
+fn module_with_two_neighbours(cfg: meshtwin_firmware::ModuleConfig) -> meshtwin_firmware::Module {
+    use meshtwin_firmware::frame::encode_frame;
+    let mut m = meshtwin_firmware::Module::new(cfg, None, 0);
+    for p in 0..2u8 {
+        let hello = Hello {
+            id: 2 + p as u64,
+            port: 0,
+            answer: false,
+        };
+        m.receive(p, &encode_frame(&Packet::Hello(hello)), 0);
+    }
+    let mut buf = vec![0u8; 4096];
+    for p in 0..2 {
+        while m.pop_tx(p, &mut buf) != 0 {}
+    }
+    m
+}
+
 #[test]
 fn a_sweep_is_not_forwarded_beyond_the_deepest_routable_module_and_says_so() {
+    use meshtwin_firmware::ModuleConfig;
     use meshtwin_firmware::frame::{FrameDecoder, encode_frame};
     use meshtwin_firmware::module::MAX_SWEEP_DEPTH;
-    use meshtwin_firmware::{Module, ModuleConfig};
     let cfg = ModuleConfig {
         id: 1,
         kind: ModuleKind::Sensing,
         bands: 0x0F,
     };
     for (depth, forwarded) in [(MAX_SWEEP_DEPTH - 1, true), (MAX_SWEEP_DEPTH, false)] {
-        let mut m = Module::new(cfg, None, 0);
-        for p in 0..2u8 {
-            let hello = Hello {
-                id: 2 + p as u64,
-                port: 0,
-                answer: false,
-            };
-            m.receive(p, &encode_frame(&Packet::Hello(hello)), 0);
-        }
+        let mut m = module_with_two_neighbours(cfg);
         let mut buf = vec![0u8; 4096];
-        for p in 0..2 {
-            while m.pop_tx(p, &mut buf) != 0 {}
-        }
         let req = SweepRequest {
             sweep: 3,
             query: Query::Identity,
@@ -286,26 +295,15 @@ fn a_sweep_is_not_forwarded_beyond_the_deepest_routable_module_and_says_so() {
 
 #[test]
 fn a_late_copy_of_an_older_sweep_does_not_displace_the_running_one() {
+    use meshtwin_firmware::ModuleConfig;
     use meshtwin_firmware::frame::{FrameDecoder, encode_frame};
-    use meshtwin_firmware::{Module, ModuleConfig};
     let cfg = ModuleConfig {
         id: 1,
         kind: ModuleKind::Sensing,
         bands: 0x0F,
     };
-    let mut m = Module::new(cfg, None, 0);
-    for p in 0..2u8 {
-        let hello = Hello {
-            id: 2 + p as u64,
-            port: 0,
-            answer: false,
-        };
-        m.receive(p, &encode_frame(&Packet::Hello(hello)), 0);
-    }
+    let mut m = module_with_two_neighbours(cfg);
     let mut buf = vec![0u8; 4096];
-    for p in 0..2 {
-        while m.pop_tx(p, &mut buf) != 0 {}
-    }
     let request = |sweep| {
         encode_frame(&Packet::SweepRequest(SweepRequest {
             sweep,
