@@ -289,12 +289,7 @@ impl<L: Link> Bridge<L> {
             tracing::info!(
                 "{one_sided} link(s) listed from one end only: enumerating again after a hello period"
             );
-            let until = b.now_us().saturating_add(b.config.hello_period_us);
-            while b.now_us() < until {
-                let left = until.saturating_sub(b.now_us());
-                b.pump(Duration::from_micros(left))?;
-                b.events.clear();
-            }
+            b.idle_until(b.now_us().saturating_add(b.config.hello_period_us))?;
             b.enumerate()?;
         }
         b.last_check_us = b.now_us();
@@ -463,6 +458,17 @@ impl<L: Link> Bridge<L> {
             self.unreached.len()
         );
         Ok(self.map.modules.len())
+    }
+
+    /// Keeps the link moving until `until_us` on the bridge's clock, dropping what arrives
+    /// (nothing is in flight).
+    fn idle_until(&mut self, until_us: u64) -> Result<(), BridgeError> {
+        while self.now_us() < until_us {
+            let left = until_us.saturating_sub(self.now_us());
+            self.pump(Duration::from_micros(left))?;
+            self.events.clear();
+        }
+        Ok(())
     }
 
     /// Links of the map listed from one end only (`MeshMap::problems`).
@@ -715,12 +721,7 @@ impl<L: Link> Bridge<L> {
             && took_us < pace
         {
             self.stats.paced_frames += 1;
-            let until = started_us + pace;
-            while self.now_us() < until {
-                let left = until.saturating_sub(self.now_us());
-                self.pump(Duration::from_micros(left))?;
-                self.events.clear();
-            }
+            self.idle_until(started_us + pace)?;
         }
         let jump = missing >= self.last_missing + (order.len() / 4).max(2);
         if self.config.check_interval_us.is_some() && (timed_out || jump) {
