@@ -143,14 +143,25 @@ impl<L: Link, F: FnMut() -> io::Result<L>> ReopeningLink<L, F> {
         self.events.push(LinkEvent::Lost {
             error: e.to_string(),
         });
+        self.give_up_past_limit(since, |s| {
+            format!(
+                "the relay's port has failed for {s:.1} s: it opens again, but reading or \
+                 writing fails ({e})"
+            )
+        })
+    }
+
+    /// The policy's give-up: an error saying `what` (given the seconds since `since`) once
+    /// the outage that began at `since` has lasted the limit.
+    fn give_up_past_limit(
+        &self,
+        since: Instant,
+        what: impl FnOnce(f64) -> String,
+    ) -> io::Result<()> {
         match self.policy.give_up_after {
             Some(limit) if since.elapsed() >= limit => Err(io::Error::new(
                 io::ErrorKind::NotConnected,
-                format!(
-                    "the relay's port has failed for {:.1} s: it opens again, but reading or \
-                     writing fails ({e})",
-                    since.elapsed().as_secs_f64()
-                ),
+                what(since.elapsed().as_secs_f64()),
             )),
             _ => Ok(()),
         }
@@ -182,18 +193,13 @@ impl<L: Link, F: FnMut() -> io::Result<L>> ReopeningLink<L, F> {
                 self.attempts += 1;
                 self.last_error = e.to_string();
                 self.next_try = now + self.policy.retry;
-                match self.policy.give_up_after {
-                    Some(limit) if since.elapsed() >= limit => Err(io::Error::new(
-                        io::ErrorKind::NotConnected,
-                        format!(
-                            "the relay's port has been gone for {:.1} s ({} attempts to open it \
-                             again; the last: {e})",
-                            since.elapsed().as_secs_f64(),
-                            self.attempts
-                        ),
-                    )),
-                    _ => Ok(()),
-                }
+                let attempts = self.attempts;
+                self.give_up_past_limit(since, |s| {
+                    format!(
+                        "the relay's port has been gone for {s:.1} s ({attempts} attempts to open \
+                         it again; the last: {e})"
+                    )
+                })
             }
         }
     }
