@@ -105,9 +105,7 @@ impl Frame {
         }
         Ok(())
     }
-}
 
-impl Frame {
     /// Replaces every reading `scene`'s modules cannot give (the range [`Frame::check`]
     /// refuses) by a missing one, and says which: `(edge, what is wrong)`, in edge order. For
     /// a frame that comes from a relay, where one module reporting an impossible value (a
