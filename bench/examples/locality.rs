@@ -4,8 +4,8 @@
 //!
 //! `TMPDIR=DIR cargo run --release -p meshtwin-bench --example locality -- wall net-1k`
 //!
-//! For each scenario: the final frame of its ground truth (as `solver_speed` makes it and keeps
-//! it in `DIR/meshtwin-speed-cache/`) reconstructed to convergence, then, for each of a few
+//! For each scenario: the final frame of its ground truth (`common::truth`, as `solver_speed`
+//! makes it and keeps it in `DIR/meshtwin-speed-cache/`) reconstructed to convergence, then, for each of a few
 //! modules spread over the net, that frame with the module's readings changed by one ladder
 //! cell (2 mm), solved warm by the same reconstructor. Per ring of vertices around the changed
 //! module (ring 0: its two vertices; ring k: k members away), the largest and the RMS move of
@@ -19,38 +19,7 @@ mod common;
 use std::collections::VecDeque;
 use std::time::Instant;
 
-use meshtwin::{Frame, Options, Reading, Reconstructor};
-use serde::Deserialize;
-
-#[derive(Deserialize)]
-struct Truth {
-    frame: Frame,
-}
-
-fn truth_frame(name: &str) -> Frame {
-    let dir = std::env::temp_dir().join("meshtwin-speed-cache");
-    for file in [
-        format!("{name}.truth.json"),
-        format!("{name}.designed.json"),
-    ] {
-        if let Ok(text) = std::fs::read_to_string(dir.join(&file)) {
-            if let Ok(t) = serde_json::from_str::<Truth>(&text) {
-                return t.frame;
-            }
-            // The bench's cache file: {key, truth: {state: {quantised}}}.
-            if let Ok(v) = serde_json::from_str::<serde_json::Value>(&text)
-                && let Some(f) = v.pointer("/truth/state/quantised")
-                && let Ok(f) = serde_json::from_value::<Frame>(f.clone())
-            {
-                return f;
-            }
-        }
-    }
-    panic!(
-        "{name}: no cached truth in {}: run solver_speed first",
-        dir.display()
-    )
-}
+use meshtwin::{Options, Reading, Reconstructor};
 
 /// Graph distance (in members) of every vertex from the two vertices of edge `e`.
 fn rings(scene: &meshtwin::Scene, e: usize) -> Vec<usize> {
@@ -84,7 +53,7 @@ fn main() {
     for name in common::names_or_wall() {
         let sc = common::scenario(&name);
         let scene = sc.scene.clone();
-        let frame = truth_frame(&name);
+        let frame = common::truth(&sc).frame;
         let mut base = Reconstructor::new(scene.clone());
         let g0 = base.solve(&frame, &options).expect("the truth's frame");
         assert!(g0.converged, "{name}: the base frame did not converge");

@@ -29,68 +29,8 @@ mod common;
 use std::path::PathBuf;
 use std::time::Instant;
 
-use meshtwin::measure::{displaced, measure};
-use meshtwin::{Frame, Frames, Geometry, Options, Reconstructor, Variant};
-use meshtwin_bench::Scenario;
+use meshtwin::{Frames, Geometry, Options, Reconstructor, Variant};
 use meshtwin_bench::run::vertex_error;
-use meshtwin_truth::PhysicsOptions;
-use serde::{Deserialize, Serialize};
-
-/// What a run needs of a scenario's truth.
-#[derive(Serialize, Deserialize)]
-struct Truth {
-    /// The readings of the state a warm start comes from.
-    before: Frame,
-    /// The readings of the final state.
-    frame: Frame,
-    /// The reference vertices of the final state.
-    vertices: Vec<[f64; 3]>,
-    /// "rods" (simulated) or "designed" (the displaced target surface).
-    kind: String,
-}
-
-fn truth(sc: &Scenario) -> Truth {
-    let dir = std::env::temp_dir().join("meshtwin-speed-cache");
-    let rod_max: usize = std::env::var("ROD_MAX")
-        .ok()
-        .and_then(|s| s.parse().ok())
-        .unwrap_or(2_000);
-    if sc.scene.edge_count() <= rod_max {
-        let (gt, source) =
-            meshtwin_bench::truth::ground_truth_cached(sc, &PhysicsOptions::default(), Some(&dir))
-                .expect("ground truth");
-        eprintln!(
-            "{}: ground truth in {:.1} s ({source:?})",
-            sc.name, gt.seconds
-        );
-        return Truth {
-            before: gt.before.quantised,
-            frame: gt.state.quantised,
-            vertices: gt.state.vertices,
-            kind: "rods".into(),
-        };
-    }
-    let path = dir.join(format!("{}.designed.json", sc.name));
-    if let Ok(t) = std::fs::read_to_string(&path)
-        && let Ok(t) = serde_json::from_str(&t)
-    {
-        return t;
-    }
-    let shape = |amount: f64| {
-        displaced(&sc.scene, |p| sc.displacement(p, amount) * sc.falloff(p))
-            .expect("displaced shape")
-    };
-    let (before, after) = (shape(0.95), shape(1.0));
-    let t = Truth {
-        before: measure(&sc.scene, &before).expect("readings"),
-        frame: measure(&sc.scene, &after).expect("readings"),
-        vertices: after.vertices,
-        kind: "designed".into(),
-    };
-    std::fs::create_dir_all(&dir).ok();
-    std::fs::write(&path, serde_json::to_string(&t).expect("json")).ok();
-    t
-}
 
 /// CPU time this thread has run, seconds (`/proc/thread-self/schedstat`; the machine is shared,
 /// and wall time counts the other jobs' turns); `None` where the kernel does not say.
@@ -134,7 +74,7 @@ fn main() {
     );
     for name in &names {
         let sc = common::scenario(name);
-        let t = truth(&sc);
+        let t = common::truth(&sc);
         let big = sc.scene.edge_count() > 2_000;
         for variant in [Variant::Coarse, Variant::Full] {
             let options = Options {
