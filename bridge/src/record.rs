@@ -1,9 +1,11 @@
-//! Recording frames: append-only JSON lines, one frame per line, flushed per frame; and a
-//! reader that tolerates a torn last line (a recording cut off mid-write).
+//! Recording frames: append-only JSON lines, one frame per line, flushed per frame and
+//! synced to the disk every [`SYNC_EVERY`]; and a reader that tolerates a torn last
+//! line (a recording cut off mid-write).
 
 use std::fs::{File, OpenOptions};
 use std::io::{BufRead, BufWriter, Read, Seek, SeekFrom, Write};
 use std::path::Path;
+use std::time::{Duration, Instant};
 
 use meshtwin::Frame;
 
@@ -23,9 +25,18 @@ pub enum RecordError {
     },
 }
 
-/// Appends frames to a file, one JSON line each.
+/// How often a recording is synced to the disk: the frame written when the last sync is this
+/// old syncs the file, and so does dropping the [`Recorder`]. A power cut loses at most the
+/// frames written since the last sync (a crash of the process loses none, as each frame is
+/// flushed to the operating system at once). Syncing every frame would cost a disk round
+/// trip per frame, at frame rates of tens a second.
+pub const SYNC_EVERY: Duration = Duration::from_secs(1);
+
+/// Appends frames to a file, one JSON line each. Dropping it syncs what it wrote.
 pub struct Recorder {
     out: BufWriter<File>,
+    /// When the file was last synced.
+    synced: Instant,
 }
 
 impl Recorder {
@@ -48,15 +59,38 @@ impl Recorder {
             out.write_all(b"\n")?;
             out.flush()?;
         }
-        Ok(Self { out })
+        Ok(Self {
+            out,
+            synced: Instant::now(),
+        })
     }
 
-    /// Writes one frame as a line and flushes it.
+    /// Writes one frame as a line and flushes it; syncs the file to the disk when the last
+    /// sync is [`SYNC_EVERY`] old.
     pub fn write(&mut self, frame: &Frame) -> Result<(), RecordError> {
         serde_json::to_writer(&mut self.out, frame).map_err(std::io::Error::other)?;
         self.out.write_all(b"\n")?;
         self.out.flush()?;
+        if self.synced.elapsed() >= SYNC_EVERY {
+            self.sync()?;
+        }
         Ok(())
+    }
+
+    /// Syncs every frame written so far to the disk.
+    pub fn sync(&mut self) -> Result<(), RecordError> {
+        self.out.flush()?;
+        self.out.get_ref().sync_data()?;
+        self.synced = Instant::now();
+        Ok(())
+    }
+}
+
+impl Drop for Recorder {
+    fn drop(&mut self) {
+        if let Err(e) = self.sync() {
+            tracing::warn!("recording: the last frames may not be on the disk: {e}");
+        }
     }
 }
 
@@ -196,6 +230,29 @@ mod tests {
         torn.extend_from_slice(b"{\"format\":\"meshtw\xe2\x82");
         let rec = read_recording(torn.as_slice()).unwrap();
         assert_eq!((rec.frames.len(), rec.torn), (1, vec![2]));
+    }
+
+    #[test]
+    fn a_frame_written_when_the_last_sync_is_old_syncs_the_file() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rec.jsonl");
+        let mut r = Recorder::append(&path).unwrap();
+        let opened = r.synced;
+        r.write(&frame(0)).unwrap();
+        assert_eq!(
+            r.synced, opened,
+            "a frame within SYNC_EVERY of the last sync waits"
+        );
+        r.synced = Instant::now() - SYNC_EVERY;
+        let old = r.synced;
+        r.write(&frame(1)).unwrap();
+        assert!(
+            r.synced > old,
+            "the frame that finds the last sync old syncs"
+        );
+        drop(r);
+        let rec = read_recording(std::fs::read(&path).unwrap().as_slice()).unwrap();
+        assert_eq!(rec.frames, vec![frame(0), frame(1)]);
     }
 
     #[test]
