@@ -28,8 +28,16 @@ pub fn run(args: &ReplayArgs) -> Result<()> {
         .with_context(|| format!("cannot open {}", args.file.display()))?;
     let rec = read_recording(BufReader::new(f))
         .with_context(|| format!("recording {}", args.file.display()))?;
-    if rec.frames.is_empty() && !rec.torn.is_empty() {
+    if rec.frames.is_empty() {
         // Only torn lines: no interrupted recording of frames, a file that never held one.
+        // No line at all: a recording stopped before its first frame, or the wrong file;
+        // either way a replay of nothing is not what was asked for.
+        if rec.torn.is_empty() {
+            anyhow::bail!(
+                "recording {}: no frame in it; the file is empty or blank",
+                args.file.display()
+            );
+        }
         anyhow::bail!(
             "recording {}: no frame in it; its {} line(s) are none of them a frame@1 document",
             args.file.display(),
@@ -104,6 +112,27 @@ mod tests {
             err.contains("no frame in it") && err.contains("notes.txt"),
             "{err}"
         );
+    }
+
+    #[test]
+    fn an_empty_file_is_an_error_not_an_empty_replay() {
+        let dir = tempfile::tempdir().unwrap();
+        for (name, text) in [("empty.jsonl", ""), ("blank.jsonl", "\n \n\n")] {
+            let file = dir.path().join(name);
+            std::fs::write(&file, text).unwrap();
+            let err = run(&ReplayArgs {
+                file: file.clone(),
+                fast: true,
+            })
+            .unwrap_err()
+            .to_string();
+            assert!(
+                err.contains("no frame in it")
+                    && err.contains("empty or blank")
+                    && err.contains(name),
+                "{err}"
+            );
+        }
     }
 
     #[test]
