@@ -639,14 +639,17 @@ impl<L: Link> Bridge<L> {
     }
 
     /// Runs one sweep of lengths and returns its frame: entry `k` is the reading of module
-    /// `order[k]` (`null` where its record did not come), read for a scene sensing `sensors`.
+    /// `order[k]` (`null` where its record did not come, or where `order[k]` is `None`: an
+    /// edge no module was found for), read for a scene sensing `sensors`. `order` holds
+    /// module IDs (`u64`, as [`Bridge::module_ids`] lists them) or `Option<u64>` (as
+    /// [`crate::Assignment::ids`]); every ID is a module's, 0 among them.
     /// Every reading in a frame comes from the same sweep; records of older sweeps arriving
     /// late are counted as stray and dropped.
     ///
     /// A health check ([`Bridge::check`]) runs first when one is due.
-    pub fn next_frame(
+    pub fn next_frame<Id: Copy + Into<Option<u64>>>(
         &mut self,
-        order: &[u64],
+        order: &[Id],
         sensors: Sensors,
     ) -> Result<SweepFrame, BridgeError> {
         self.next_frame_oriented(order, &[], sensors)
@@ -655,9 +658,9 @@ impl<L: Link> Bridge<L> {
     /// As [`Bridge::next_frame`], with `reversed[k]` true where module `order[k]` is installed
     /// the other way round along its edge ([`crate::Assignment::reversed`]): its side a is the
     /// edge's side b, so its sides are exchanged in the reading. Missing entries are false.
-    pub fn next_frame_oriented(
+    pub fn next_frame_oriented<Id: Copy + Into<Option<u64>>>(
         &mut self,
-        order: &[u64],
+        order: &[Id],
         reversed: &[bool],
         sensors: Sensors,
     ) -> Result<SweepFrame, BridgeError> {
@@ -698,11 +701,14 @@ impl<L: Link> Bridge<L> {
                 }
             }
         }
+        let order: Vec<Option<u64>> = order.iter().map(|&id| id.into()).collect();
         let edges: Vec<_> = order
             .iter()
             .enumerate()
             .map(|(k, id)| {
-                let r = got.get(id).and_then(|l| reading_from_lengths(l, sensors));
+                let r = id
+                    .and_then(|id| got.get(&id))
+                    .and_then(|l| reading_from_lengths(l, sensors));
                 match reversed.get(k) {
                     Some(true) => r.map(reversed_reading),
                     _ => r,
@@ -728,7 +734,7 @@ impl<L: Link> Bridge<L> {
             self.next_check_us = self.next_check_us.min(self.last_check_us + CHECK_SOON_US);
         }
         self.last_missing = missing;
-        let wanted: std::collections::HashSet<&u64> = order.iter().collect();
+        let wanted: std::collections::HashSet<u64> = order.iter().flatten().copied().collect();
         let unexpected = got.keys().filter(|id| !wanted.contains(id)).count();
         self.stats.frames += 1;
         self.stats.missing_readings += missing as u64;

@@ -231,9 +231,10 @@ pub struct Assignment {
 }
 
 impl Assignment {
-    /// The frame order: the module ID of each edge, 0 (a module no mesh has) where none.
-    pub fn order(&self) -> Vec<u64> {
-        self.ids.iter().map(|id| id.unwrap_or(0)).collect()
+    /// The frame order for [`crate::Bridge::next_frame`]: the module ID of each edge, `None`
+    /// where no module was found for it (an ID of 0 is a module's like any other).
+    pub fn order(&self) -> Vec<Option<u64>> {
+        self.ids.clone()
     }
 }
 

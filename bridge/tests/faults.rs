@@ -94,7 +94,7 @@ fn start(t: &Topology) -> (SimRelay, Bridge<PipeEnd>) {
 /// one moment and one sweep; returns them.
 fn frames_until<L: Link>(
     b: &mut Bridge<L>,
-    order: &[u64],
+    order: &[Option<u64>],
     reversed: &[bool],
     limit_s: u64,
     sweeps: &mut BTreeSet<u16>,
@@ -130,7 +130,7 @@ fn frames_until<L: Link>(
 /// health checks: every frame complete.
 struct Clean {
     m: TopologyMatch,
-    order: Vec<u64>,
+    order: Vec<Option<u64>>,
     reversed: Vec<bool>,
     sweeps: BTreeSet<u16>,
     frames: Vec<SweepFrame>,
@@ -295,7 +295,7 @@ fn a_scheduled_fault_plan_runs_on_the_simulated_clock() {
         20,
         &mut sweeps,
         |f, _| {
-            let k = order.iter().position(|&id| id == t.modules[5].id).unwrap();
+            let k = order.iter().position(|&id| id == Some(t.modules[5].id)).unwrap();
             gone |= f.frame.edges[k].is_none() && f.missing == 1;
             gone && f.missing == 0
         },

@@ -397,3 +397,33 @@ fn tables_read_before_every_hello_was_heard_are_read_again_at_connect() {
     assert_eq!(b.map().problems(&tables), vec![]);
     assert_map_matches(&b, &t);
 }
+
+#[test]
+fn a_module_whose_id_is_0_reads_and_an_edge_of_no_module_reads_null() {
+    let mut t = Topology::quad_grid(3, 3);
+    let zero = (0..t.modules.len()).find(|&i| i != t.relay).unwrap();
+    t.modules[zero].id = 0;
+    let (host, relay_end) = pipe();
+    let _sim = start_sim_on_link(t.clone(), SimConfig::default(), relay_end).unwrap();
+    let mut b = Bridge::connect(host, BridgeConfig::default()).unwrap();
+    assert_map_matches(&b, &t);
+    // The order of a matched scene: one edge had no module found for it.
+    let mut order: Vec<Option<u64>> = ids(&t).into_iter().map(Some).collect();
+    let unfound = (0..order.len()).find(|&k| k != zero).unwrap();
+    let unfound_id = order[unfound].take().unwrap();
+    let f = b.next_frame(&order, Sensors::OuterInner).unwrap();
+    assert_eq!(f.missing, 1);
+    assert_eq!(
+        f.frame.edges[unfound], None,
+        "an edge of no module reads null"
+    );
+    assert!(
+        f.frame.edges[zero].is_some(),
+        "module 0 reads like any other"
+    );
+    assert_eq!(
+        b.stats().unexpected_records,
+        1,
+        "{unfound_id} is not in the order"
+    );
+}

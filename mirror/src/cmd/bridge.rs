@@ -82,9 +82,9 @@ fn match_by_cabling(map: &MeshMap, scene: &Scene, options: MatchOptions) -> Assi
 }
 
 impl Placement {
-    fn order(&self) -> (Vec<u64>, Vec<bool>) {
+    fn order(&self) -> (Vec<Option<u64>>, Vec<bool>) {
         match self {
-            Placement::Enumerated(ids) => (ids.clone(), Vec::new()),
+            Placement::Enumerated(ids) => (ids.iter().copied().map(Some).collect(), Vec::new()),
             Placement::Scene { assignment, .. } => {
                 (assignment.order(), assignment.reversed.clone())
             }

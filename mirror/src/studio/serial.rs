@@ -58,7 +58,7 @@ struct Script {
 pub struct SerialSource {
     scene: Scene,
     bridge: Bridge<BoxedLink>,
-    order: Vec<u64>,
+    order: Vec<Option<u64>>,
     reversed: Vec<bool>,
     sensors: Sensors,
     frames: u64,
