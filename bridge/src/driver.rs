@@ -9,7 +9,8 @@ use meshtwin_firmware::host::{
     Enumerator, Event, MapProblem, MeshMap, RequestError, Requester, RequesterConfig,
 };
 use meshtwin_firmware::packet::{
-    Hops, Lengths, Message, NeighbourTable, Query, Record, RecordData, Targets, sweep_flags,
+    ControlStatus, Hops, Lengths, Message, NeighbourTable, Query, Record, RecordData, Targets,
+    sweep_flags,
 };
 
 use crate::link::{Link, LinkEvent};
@@ -203,6 +204,25 @@ impl std::fmt::Display for Notice {
             }
             Notice::Port(e) => write!(f, "{e}"),
         }
+    }
+}
+
+/// What a control sweep ([`Bridge::control_sweep`]) brought back.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct ControlSweep {
+    /// Each answering module's band controllers.
+    pub status: BTreeMap<u64, ControlStatus>,
+    /// The sweep ended complete: every reachable module answered.
+    pub complete: bool,
+}
+
+impl ControlSweep {
+    /// Every band stopped by a fault: (module ID, band, fault), by module ID then band.
+    pub fn faults(&self) -> Vec<(u64, usize, meshtwin_firmware::control::ControlFault)> {
+        self.status
+            .iter()
+            .flat_map(|(&id, c)| c.faults().map(move |(b, f)| (id, b, f)))
+            .collect()
     }
 }
 
@@ -404,34 +424,59 @@ impl<L: Link> Bridge<L> {
 
     /// One neighbours sweep: every module's table, or `None` when the sweep timed out or came
     /// back incomplete (then it proves nothing).
-    fn neighbour_sweep(
+    fn neighbour_sweep(&mut self) -> Result<Option<BTreeMap<u64, NeighbourTable>>, BridgeError> {
+        let (records, complete) = self.sweep_records(Query::Neighbours)?;
+        let tables = records
+            .into_iter()
+            .filter_map(|(id, d)| match d {
+                RecordData::Neighbours(t) => Some((id, t)),
+                _ => None,
+            })
+            .collect();
+        Ok(complete.then_some(tables))
+    }
+
+    /// One control sweep: what every module's band controllers are doing, so a computer
+    /// driving an actuated mesh learns which motors stopped on their own and why
+    /// ([`ControlStatus::faults`]). Modules of firmware 0.1 do not answer it.
+    pub fn control_sweep(&mut self) -> Result<ControlSweep, BridgeError> {
+        let (records, complete) = self.sweep_records(Query::Control)?;
+        let status = records
+            .into_iter()
+            .filter_map(|(id, d)| match d {
+                RecordData::Control(c) => Some((id, c)),
+                _ => None,
+            })
+            .collect();
+        Ok(ControlSweep { status, complete })
+    }
+
+    /// One sweep of `query`: the first record of each module, and whether the sweep ended
+    /// complete (not timed out, not marked incomplete).
+    fn sweep_records(
         &mut self,
-    ) -> Result<Option<std::collections::BTreeMap<u64, NeighbourTable>>, BridgeError> {
+        query: Query,
+    ) -> Result<(BTreeMap<u64, RecordData>, bool), BridgeError> {
         self.events.clear();
-        let budget = self.budget_for(Query::Neighbours);
-        let sweep = self.requester.sweep(
-            Query::Neighbours,
-            budget,
-            self.config.margin_us,
-            self.now_us(),
-        )?;
-        let mut tables = std::collections::BTreeMap::new();
+        let budget = self.budget_for(query);
+        let sweep = self
+            .requester
+            .sweep(query, budget, self.config.margin_us, self.now_us())?;
+        let mut records = BTreeMap::new();
         loop {
             self.pump(Duration::from_millis(50))?;
             while let Some(ev) = self.events.pop_front() {
                 match ev {
                     Event::SweepBatch(b) if b.sweep == sweep => {
                         for r in &b.records {
-                            if let RecordData::Neighbours(t) = r.data {
-                                tables.insert(r.id, t);
-                            }
+                            records.entry(r.id).or_insert(r.data);
                         }
                         if b.flags & sweep_flags::LAST != 0 {
                             let complete = b.flags & sweep_flags::INCOMPLETE == 0;
-                            return Ok(complete.then_some(tables));
+                            return Ok((records, complete));
                         }
                     }
-                    Event::SweepTimedOut { sweep: s } if s == sweep => return Ok(None),
+                    Event::SweepTimedOut { sweep: s } if s == sweep => return Ok((records, false)),
                     _ => {}
                 }
             }

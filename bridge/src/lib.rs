@@ -16,7 +16,8 @@ pub mod scene_mesh;
 pub mod simulate;
 
 pub use driver::{
-    Bridge, BridgeConfig, BridgeError, CHECK_SOON_US, Cable, Notice, Stats, SweepFrame,
+    Bridge, BridgeConfig, BridgeError, CHECK_SOON_US, Cable, ControlSweep, Notice, Stats,
+    SweepFrame,
 };
 pub use link::{Link, LinkEvent, PipeEnd, ReopenPolicy, ReopeningLink, SerialLink, pipe};
 pub use matching::{

@@ -295,7 +295,10 @@ fn a_scheduled_fault_plan_runs_on_the_simulated_clock() {
         20,
         &mut sweeps,
         |f, _| {
-            let k = order.iter().position(|&id| id == Some(t.modules[5].id)).unwrap();
+            let k = order
+                .iter()
+                .position(|&id| id == Some(t.modules[5].id))
+                .unwrap();
             gone |= f.frame.edges[k].is_none() && f.missing == 1;
             gone && f.missing == 0
         },

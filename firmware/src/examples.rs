@@ -3,6 +3,7 @@
 use std::vec::Vec;
 
 use crate::calibration::BandCalibration;
+use crate::control::{ControlFault, ControlState};
 use crate::packet::*;
 
 fn hops(p: &[u8]) -> Hops {
@@ -253,6 +254,46 @@ pub fn documented() -> Vec<(&'static str, Packet)> {
         (
             "read-calibration-request",
             routed(16, 0, &[], &[], Message::ReadCalibration)
+        ),
+        (
+            "read-control-request",
+            routed(18, 0, &[3], &[], Message::ReadControl)
+        ),
+        (
+            "control-reply",
+            routed(
+                18,
+                1,
+                &[1, 4],
+                &[],
+                Message::Reply(Record {
+                    id,
+                    data: RecordData::Control(ControlStatus {
+                        bands: [
+                            BandControl {
+                                state: ControlState::Driving,
+                                target: 12_000,
+                                duty: -350,
+                            },
+                            BandControl {
+                                state: ControlState::Holding,
+                                target: 12_000,
+                                duty: 0,
+                            },
+                            BandControl {
+                                state: ControlState::Stopped(ControlFault::Stall),
+                                target: 8_000,
+                                duty: 0,
+                            },
+                            BandControl {
+                                state: ControlState::Idle,
+                                target: 0,
+                                duty: 0,
+                            },
+                        ],
+                    }),
+                })
+            ),
         ),
         (
             "nack-reply",

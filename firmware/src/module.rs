@@ -16,7 +16,7 @@ use crate::sensing::{Sensor, TRAVEL_UM};
 use crate::wire::DecodeError;
 
 /// Firmware version reported by identify.
-pub const FIRMWARE_VERSION: [u8; 2] = [0, 1];
+pub const FIRMWARE_VERSION: [u8; 2] = [0, 2];
 /// Bytes of output buffered per port (a power of two).
 pub const TX_CAPACITY: usize = 16 * 1024;
 const _: () = assert!(TX_CAPACITY.is_power_of_two());
@@ -746,6 +746,17 @@ impl Node {
                 self.stale_us(),
             )),
             Query::Raw => RecordData::Raw(self.sensor.raw()),
+            Query::Control => RecordData::Control(ControlStatus {
+                bands: core::array::from_fn(|b| {
+                    let c = &self.controllers[b];
+                    BandControl {
+                        state: c.state(),
+                        // Targets come in 0.01 mm as a u16 (`Targets`), so they fit again.
+                        target: (c.target_um() / 10).clamp(0, u16::MAX as i32) as u16,
+                        duty: c.duty(),
+                    }
+                }),
+            }),
         };
         Record {
             id: self.config.id,
@@ -767,6 +778,7 @@ impl Node {
             Message::ListNeighbours => Message::Reply(self.record(Query::Neighbours, now_us)),
             Message::ReadLengths => Message::Reply(self.record(Query::Lengths, now_us)),
             Message::ReadRaw => Message::Reply(self.record(Query::Raw, now_us)),
+            Message::ReadControl => Message::Reply(self.record(Query::Control, now_us)),
             Message::ReadCalibration => Message::Calibration {
                 id,
                 bands: self.state.bands,

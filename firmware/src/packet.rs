@@ -1,6 +1,7 @@
 //! Packets and messages: the byte layout of every frame body (see `docs/protocol.md`).
 
 use crate::calibration::BandCalibration;
+use crate::control::{ControlFault, ControlState};
 use crate::wire::{BufferFull, DecodeError, Reader, Writer};
 
 /// Protocol version carried in byte 0 of every frame body.
@@ -54,6 +55,8 @@ pub mod mtype {
     pub const STOP: u8 = 0x08;
     /// Read-calibration request.
     pub const READ_CALIBRATION: u8 = 0x09;
+    /// Read-control request (the band controllers' states).
+    pub const READ_CONTROL: u8 = 0x0A;
     /// Identity reply.
     pub const IDENTITY: u8 = 0x81;
     /// Neighbours reply.
@@ -66,6 +69,8 @@ pub mod mtype {
     pub const CALIBRATION: u8 = 0x85;
     /// Acknowledgement.
     pub const ACK: u8 = 0x86;
+    /// Control reply.
+    pub const CONTROL: u8 = 0x87;
     /// Negative acknowledgement.
     pub const NACK: u8 = 0xE0;
     /// Routing error from a module on the path.
@@ -115,6 +120,8 @@ pub enum Query {
     Lengths = 3,
     /// [`RawAdc`] records.
     Raw = 4,
+    /// [`ControlStatus`] records: what each band controller is doing, and why one stopped.
+    Control = 5,
 }
 
 impl Query {
@@ -124,6 +131,7 @@ impl Query {
             2 => Self::Neighbours,
             3 => Self::Lengths,
             4 => Self::Raw,
+            5 => Self::Control,
             _ => return None,
         })
     }
@@ -135,6 +143,7 @@ impl Query {
             Self::Neighbours => 36,
             Self::Lengths => 15,
             Self::Raw => 32,
+            Self::Control => 5 * BANDS,
         }
     }
 
@@ -313,6 +322,76 @@ pub struct RawAdc {
     pub counts: [[u16; 4]; BANDS],
 }
 
+/// What one band's controller is doing (one entry of a [`ControlStatus`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct BandControl {
+    /// Its state; [`ControlState::Stopped`] names the fault that stopped the motor.
+    pub state: ControlState,
+    /// Its target extension, 0.01 mm (the last one set; 0 before any).
+    pub target: u16,
+    /// Its motor duty, per mille, signed; 0 unless [`ControlState::Driving`].
+    pub duty: i16,
+}
+
+impl BandControl {
+    /// The state's byte on the wire: 0 idle, 1 driving, 2 holding, `0x10 + n` stopped by
+    /// fault `n` (sensor, implausible jump, stale, timeout, stall, wrong way).
+    pub const fn state_code(state: ControlState) -> u8 {
+        match state {
+            ControlState::Idle => 0,
+            ControlState::Driving => 1,
+            ControlState::Holding => 2,
+            ControlState::Stopped(f) => {
+                0x10 + match f {
+                    ControlFault::Sensor => 0,
+                    ControlFault::ImplausibleJump => 1,
+                    ControlFault::Stale => 2,
+                    ControlFault::Timeout => 3,
+                    ControlFault::Stall => 4,
+                    ControlFault::WrongWay => 5,
+                }
+            }
+        }
+    }
+
+    /// The state of a wire byte, `None` for a byte no state has.
+    pub const fn state_of_code(code: u8) -> Option<ControlState> {
+        Some(match code {
+            0 => ControlState::Idle,
+            1 => ControlState::Driving,
+            2 => ControlState::Holding,
+            0x10 => ControlState::Stopped(ControlFault::Sensor),
+            0x11 => ControlState::Stopped(ControlFault::ImplausibleJump),
+            0x12 => ControlState::Stopped(ControlFault::Stale),
+            0x13 => ControlState::Stopped(ControlFault::Timeout),
+            0x14 => ControlState::Stopped(ControlFault::Stall),
+            0x15 => ControlState::Stopped(ControlFault::WrongWay),
+            _ => return None,
+        })
+    }
+}
+
+/// Control record body: the band controllers of a T-Module (all idle on a sensing one), so
+/// the computer learns when an actuated module stopped a motor on its own, and why.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ControlStatus {
+    /// Index = band.
+    pub bands: [BandControl; BANDS],
+}
+
+impl ControlStatus {
+    /// The bands stopped by a fault, with the fault.
+    pub fn faults(&self) -> impl Iterator<Item = (usize, ControlFault)> + '_ {
+        self.bands
+            .iter()
+            .enumerate()
+            .filter_map(|(b, c)| match c.state {
+                ControlState::Stopped(f) => Some((b, f)),
+                _ => None,
+            })
+    }
+}
+
 /// A record body.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum RecordData {
@@ -324,6 +403,8 @@ pub enum RecordData {
     Lengths(Lengths),
     /// Raw ADC counts.
     Raw(RawAdc),
+    /// Band controllers.
+    Control(ControlStatus),
 }
 
 impl RecordData {
@@ -334,6 +415,7 @@ impl RecordData {
             Self::Neighbours(_) => Query::Neighbours,
             Self::Lengths(_) => Query::Lengths,
             Self::Raw(_) => Query::Raw,
+            Self::Control(_) => Query::Control,
         }
     }
 }
@@ -487,7 +569,10 @@ pub enum Message {
     Stop,
     /// Ask for the calibration.
     ReadCalibration,
-    /// A record (reply to identify, list neighbours, read lengths or read raw).
+    /// Ask for the [`ControlStatus`] record.
+    ReadControl,
+    /// A record (reply to identify, list neighbours, read lengths, read raw or read
+    /// control).
     Reply(Record),
     /// The calibration of all four bands.
     Calibration {
@@ -539,11 +624,13 @@ impl Message {
             Self::Configure { .. } => CONFIGURE,
             Self::Stop => STOP,
             Self::ReadCalibration => READ_CALIBRATION,
+            Self::ReadControl => READ_CONTROL,
             Self::Reply(r) => match r.data {
                 RecordData::Identity(_) => IDENTITY,
                 RecordData::Neighbours(_) => NEIGHBOURS,
                 RecordData::Lengths(_) => LENGTHS,
                 RecordData::Raw(_) => RAW,
+                RecordData::Control(_) => CONTROL,
             },
             Self::Calibration { .. } => CALIBRATION,
             Self::Ack { .. } => ACK,
@@ -565,7 +652,8 @@ impl Message {
             | Self::ReadLengths
             | Self::ReadRaw
             | Self::Stop
-            | Self::ReadCalibration => Ok(()),
+            | Self::ReadCalibration
+            | Self::ReadControl => Ok(()),
             Self::Calibrate(op) => match op {
                 CalibrateOp::ZeroAt { band, extension } => {
                     w.u8(0)?;
@@ -633,6 +721,7 @@ impl Message {
             READ_RAW => Self::ReadRaw,
             STOP => Self::Stop,
             READ_CALIBRATION => Self::ReadCalibration,
+            READ_CONTROL => Self::ReadControl,
             CALIBRATE => {
                 let op = r.u8("calibrate op")?;
                 match op {
@@ -686,6 +775,7 @@ impl Message {
             NEIGHBOURS => Self::Reply(Record::decode(r, Query::Neighbours)?),
             LENGTHS => Self::Reply(Record::decode(r, Query::Lengths)?),
             RAW => Self::Reply(Record::decode(r, Query::Raw)?),
+            CONTROL => Self::Reply(Record::decode(r, Query::Control)?),
             CALIBRATION => {
                 let id = r.u64("module id")?;
                 let mut bands = [BandCalibration::default(); BANDS];
@@ -740,7 +830,7 @@ fn read_band(r: &mut Reader<'_>, allow_all: bool) -> Result<u8, DecodeError> {
 
 fn read_command(r: &mut Reader<'_>) -> Result<u8, DecodeError> {
     let c = r.u8("acknowledged command")?;
-    if (mtype::IDENTIFY..=mtype::READ_CALIBRATION).contains(&c) {
+    if (mtype::IDENTIFY..=mtype::READ_CONTROL).contains(&c) {
         Ok(c)
     } else {
         Err(r.invalid("acknowledged command", 1, c))
@@ -813,6 +903,14 @@ impl Record {
                     for c in band {
                         w.u16(*c)?;
                     }
+                }
+                Ok(())
+            }
+            RecordData::Control(c) => {
+                for b in &c.bands {
+                    w.u8(BandControl::state_code(b.state))?;
+                    w.u16(b.target)?;
+                    w.i16(b.duty)?;
                 }
                 Ok(())
             }
@@ -892,6 +990,31 @@ impl Record {
                     }
                 }
                 RecordData::Raw(raw)
+            }
+            Query::Control => {
+                let mut bands = [BandControl {
+                    state: ControlState::Idle,
+                    target: 0,
+                    duty: 0,
+                }; BANDS];
+                for b in &mut bands {
+                    let code = r.u8("control state")?;
+                    let state = BandControl::state_of_code(code)
+                        .ok_or_else(|| r.invalid("control state", 1, code))?;
+                    let target = r.u16("control target")?;
+                    let duty = r.i16("motor duty")?;
+                    let bad_duty = duty.unsigned_abs() > crate::control::MAX_DUTY as u16
+                        || (duty != 0 && state != ControlState::Driving);
+                    if bad_duty {
+                        return Err(r.invalid("motor duty", 2, duty.to_le_bytes()[1]));
+                    }
+                    *b = BandControl {
+                        state,
+                        target,
+                        duty,
+                    };
+                }
+                RecordData::Control(ControlStatus { bands })
             }
         };
         Ok(Self { id, data })

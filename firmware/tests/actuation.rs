@@ -37,6 +37,17 @@ fn lengths(rig: &mut Rig, host: &mut Requester) -> Lengths {
     }
 }
 
+/// The module's control record, read over its USB port.
+fn control(rig: &mut Rig, host: &mut Requester) -> ControlStatus {
+    match command(rig, host, Message::ReadControl) {
+        Message::Reply(Record {
+            data: RecordData::Control(c),
+            id: 77,
+        }) => c,
+        other => panic!("{other:?}"),
+    }
+}
+
 fn actuated_rig() -> Rig {
     let cfg = ModuleConfig {
         id: 77,
@@ -445,6 +456,11 @@ fn a_stalled_band_is_stopped_before_its_timeout() {
     command(&mut rig, &mut host, Message::SetTargets(t));
     rig.run_until(rig.now_us + 200_000);
     assert_ne!(rig.motor[0], 0);
+    let driving = control(&mut rig, &mut host);
+    assert_eq!(driving.bands[0].state, ControlState::Driving);
+    assert_eq!(driving.bands[0].target, 15_000);
+    assert_ne!(driving.bands[0].duty, 0);
+    assert_eq!(driving.faults().count(), 0);
     // The band jams where it is: the motor drives, the reading stays.
     let jammed = rig.position(0);
     rig.positions_um = [jammed; BANDS];
@@ -455,6 +471,21 @@ fn a_stalled_band_is_stopped_before_its_timeout() {
         ControlState::Stopped(ControlFault::Stall)
     );
     assert_eq!(rig.motor[0], 0);
+    // The computer learns why the motor stopped.
+    let stopped = control(&mut rig, &mut host);
+    assert_eq!(
+        stopped.faults().collect::<Vec<_>>(),
+        vec![(0, ControlFault::Stall)]
+    );
+    assert_eq!(
+        (stopped.bands[0].target, stopped.bands[0].duty),
+        (15_000, 0)
+    );
+    assert!(
+        stopped.bands[1..]
+            .iter()
+            .all(|b| b.state == ControlState::Idle)
+    );
 }
 
 #[test]
@@ -475,6 +506,10 @@ fn a_motor_that_drives_the_wrong_way_is_stopped_within_two_cells() {
         ControlState::Stopped(ControlFault::WrongWay)
     );
     assert_eq!(rig.motor[0], 0);
+    assert_eq!(
+        control(&mut rig, &mut host).faults().collect::<Vec<_>>(),
+        vec![(0, ControlFault::WrongWay)]
+    );
     assert!(
         start - rig.position(0) < 8_000.0,
         "ran {} um the wrong way",

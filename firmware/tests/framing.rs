@@ -154,6 +154,66 @@ fn decode_errors_name_the_field_and_offset() {
     );
 }
 
+#[test]
+fn a_control_record_with_a_state_or_duty_no_controller_has_is_refused() {
+    use meshtwin_firmware::control::ControlState;
+    let idle = BandControl {
+        state: ControlState::Idle,
+        target: 0,
+        duty: 0,
+    };
+    let reply = Packet::Routed(Routed {
+        tag: 1,
+        hop: 0,
+        route: Hops::new(),
+        ret: Hops::new(),
+        message: Message::Reply(Record {
+            id: 9,
+            data: RecordData::Control(ControlStatus { bands: [idle; 4] }),
+        }),
+    });
+    let mut body = [0u8; MAX_BODY];
+    let n = reply.encode(&mut body).unwrap();
+    assert_eq!(Packet::decode(&body[..n]).as_ref(), Ok(&reply));
+    // The header (7 bytes with empty paths: version, type, tag, route length, hop counter,
+    // return length), the message type, the ID; then band 0's state, target and duty.
+    let band0 = 7 + 1 + 8;
+    let mut bad = body;
+    bad[band0] = 0x16;
+    assert_eq!(
+        Packet::decode(&bad[..n]),
+        Err(meshtwin_firmware::DecodeError::Invalid {
+            field: "control state",
+            offset: band0,
+            value: 0x16
+        })
+    );
+    // An idle band that drives its motor.
+    let mut bad = body;
+    bad[band0 + 3..band0 + 5].copy_from_slice(&200i16.to_le_bytes());
+    assert!(matches!(
+        Packet::decode(&bad[..n]),
+        Err(meshtwin_firmware::DecodeError::Invalid {
+            field: "motor duty",
+            offset,
+            ..
+        }) if offset == band0 + 3
+    ));
+    // A driving band beyond full duty.
+    let mut bad = body;
+    bad[band0] = 1;
+    bad[band0 + 3..band0 + 5].copy_from_slice(&1001i16.to_le_bytes());
+    assert!(matches!(
+        Packet::decode(&bad[..n]),
+        Err(meshtwin_firmware::DecodeError::Invalid {
+            field: "motor duty",
+            ..
+        })
+    ));
+    bad[band0 + 3..band0 + 5].copy_from_slice(&(-1000i16).to_le_bytes());
+    assert!(Packet::decode(&bad[..n]).is_ok());
+}
+
 /// Bytes for COBS stress: mostly non-zero, so that full (0xFF) blocks occur.
 fn body_bytes(max: usize) -> impl Strategy<Value = Vec<u8>> {
     proptest::collection::vec(prop_oneof![9 => 1u8..=255, 1 => Just(0u8)], 0..=max)

@@ -104,6 +104,21 @@ fn a_sweep_collects_every_module_once_and_rebuilds_the_topology() {
         assert_eq!(l.extension, [4100; 4]);
         assert_eq!(l.length, 22_000 + 2 * 4100);
     }
+
+    // A control sweep: every module answers, its controllers idle (no target was set).
+    mesh.advance(10_000);
+    let (records, _, _) = run_sweep(&mut mesh, Query::Control);
+    assert_eq!(records.len(), n);
+    for r in &records {
+        let RecordData::Control(c) = r.data else {
+            panic!("{r:?}")
+        };
+        assert!(
+            c.bands
+                .iter()
+                .all(|b| b.state == meshtwin_firmware::control::ControlState::Idle && b.duty == 0)
+        );
+    }
 }
 
 #[test]

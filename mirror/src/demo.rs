@@ -223,6 +223,8 @@ pub struct ActuatedSummary {
     pub fit_rms: Option<f64>,
     /// Time from a geometry arriving to the achieved shape, seconds (retarget, drive, read).
     pub follow_seconds: Vec<f64>,
+    /// Bands whose motor the mesh stopped on its own ([`ActuatedStudio::stopped_bands`]).
+    pub stopped_bands: u64,
 }
 
 /// Sums of squares and counts, for RMS figures pooled over frames.
@@ -273,6 +275,7 @@ pub fn run_actuated(
     while !stop.load(Ordering::Relaxed) {
         while let Some(event) = presence.recv_timeout(Duration::ZERO)? {
             if event == PresenceEvent::Left(config.follow.clone()) {
+                summary.stopped_bands = studio.stopped_bands();
                 return Ok(finish(summary, tracking, prediction, fit));
             }
         }
@@ -307,6 +310,7 @@ pub fn run_actuated(
         }
         summary.frames += 1;
     }
+    summary.stopped_bands = studio.stopped_bands();
     Ok(finish(summary, tracking, prediction, fit))
 }
 
@@ -494,6 +498,9 @@ pub struct DemoReport {
     pub actuated_frames: u64,
     /// Studio C's time from a geometry arriving to its mesh's shape read back, milliseconds.
     pub actuated_follow_ms: Option<Percentiles>,
+    /// Bands whose motor studio C's mesh stopped on its own (stall, wrong way, sensor,
+    /// timeout), as its modules' control records said; 0 without a studio C.
+    pub actuated_stopped_bands: u64,
     /// What `mirror_rms_mm` compares against.
     pub mirror_reference: String,
     /// RMS distance between B's vertex centres and the designed surface the source sculpted,
@@ -639,6 +646,7 @@ impl Demo {
             report.actuated_fit_rms_mm = mm(c.fit_rms);
             report.actuated_frames = c.frames;
             report.actuated_follow_ms = Percentiles::of(&c.follow_seconds).map(|p| p.scaled(1e3));
+            report.actuated_stopped_bands = c.stopped_bands;
         }
         Ok(report)
     }
@@ -692,6 +700,7 @@ fn report(
         actuated_fit_rms_mm: None,
         actuated_frames: 0,
         actuated_follow_ms: None,
+        actuated_stopped_bands: 0,
         mirror_reference: "studio A's own reconstruction of the same frame".into(),
         designed_rms_mm: rms(designed_sq, designed_n),
         roundtrip_ms: Percentiles::of(&roundtrips).map(|p| p.scaled(1e3)),

@@ -6,7 +6,7 @@ use std::process::Command;
 
 use meshtwin::generate::{Grid, Sides, wall};
 use meshtwin_mirror::demo::{Demo, Pace};
-use meshtwin_mirror::studio::{ActuatedSimConfig, Sculptor, SimulatedActuated};
+use meshtwin_mirror::studio::{ActuatedSimConfig, ActuatedStudio, Sculptor, SimulatedActuated};
 
 #[test]
 fn studio_b_mirrors_every_frame_of_studio_a() {
@@ -63,6 +63,44 @@ fn an_actuated_studio_of_another_topology_follows_by_retargeting() {
     assert!(prediction < 2.0 * designed + 5.0, "{r:?}");
     assert!(fit <= tracking + 10.0, "{r:?}");
     assert!(r.actuated_follow_ms.unwrap().p50 > 0.0);
+    assert_eq!(r.actuated_stopped_bands, 0, "healthy motors: {r:?}");
+}
+
+#[test]
+fn an_actuated_mesh_whose_motors_cannot_move_says_which_bands_stalled() {
+    // Studio C's motors crawl at 10 um/s (a jammed drive train): no band moves the 2 mm
+    // cell in the modules' 1 s stall window, so each driven band stops with a stall, and
+    // studio C reads why from the modules' control records.
+    let mut g = Grid::new(3, 3, 0.36, Sides::WALL);
+    g.frame_edges_are_rigid = true;
+    let scene = g.build().unwrap();
+    let mut config = ActuatedSimConfig::default();
+    config.sim.actuator.0 = 10.0;
+    let mut c = SimulatedActuated::new(scene.clone(), config).unwrap();
+    // Asked to bulge its middle out by 6 cm.
+    let n = scene.vertices.len() as f64;
+    let mid: Vec<f64> = (0..3)
+        .map(|i| scene.vertices.iter().map(|v| v[i]).sum::<f64>() / n)
+        .collect();
+    let bulge = meshtwin::measure::displaced(&scene, |p| {
+        let d: f64 = (0..3).map(|i| (p[i] - mid[i]).powi(2)).sum();
+        0.06 * (-d / 0.05).exp()
+    })
+    .unwrap();
+    c.retarget(&scene, &bulge).unwrap();
+    c.achieved().unwrap();
+    let counts = c.counts();
+    assert_eq!(counts.not_settled, 1, "{counts:?}");
+    assert!(counts.stopped_bands > 0, "{counts:?}");
+    assert_eq!(c.stopped_bands(), counts.stopped_bands);
+    let faults = c.last_faults();
+    assert_eq!(faults.len() as u64, counts.stopped_bands);
+    assert!(
+        faults.iter().all(|&(edge, band, fault)| edge.is_some()
+            && band < 4
+            && fault == meshtwin_firmware::control::ControlFault::Stall),
+        "{faults:?}"
+    );
 }
 
 #[test]

@@ -35,6 +35,28 @@ fn lengths_strategy() -> impl Strategy<Value = Lengths> {
         })
 }
 
+fn band_control_strategy() -> impl Strategy<Value = BandControl> {
+    use meshtwin_firmware::control::ControlState;
+    // Every state byte the wire has; a duty only while driving.
+    (
+        prop_oneof![Just(0u8), Just(1), Just(2), 0x10u8..=0x15],
+        any::<u16>(),
+        -1000i16..=1000,
+    )
+        .prop_map(|(code, target, duty)| {
+            let state = BandControl::state_of_code(code).unwrap();
+            BandControl {
+                state,
+                target,
+                duty: if state == ControlState::Driving {
+                    duty
+                } else {
+                    0
+                },
+            }
+        })
+}
+
 pub fn record_strategy(q: Query) -> BoxedStrategy<Record> {
     let data: BoxedStrategy<RecordData> = match q {
         Query::Identity => (any::<bool>(), any::<[u8; 2]>(), 0u8..16, any::<u32>())
@@ -70,6 +92,9 @@ pub fn record_strategy(q: Query) -> BoxedStrategy<Record> {
                 })
             })
             .boxed(),
+        Query::Control => proptest::array::uniform4(band_control_strategy())
+            .prop_map(|bands| RecordData::Control(ControlStatus { bands }))
+            .boxed(),
     };
     (any::<u64>(), data)
         .prop_map(|(id, data)| Record { id, data })
@@ -81,7 +106,8 @@ fn query_strategy() -> impl Strategy<Value = Query> {
         Just(Query::Identity),
         Just(Query::Neighbours),
         Just(Query::Lengths),
-        Just(Query::Raw)
+        Just(Query::Raw),
+        Just(Query::Control)
     ]
 }
 
@@ -94,6 +120,7 @@ pub fn message_strategy() -> impl Strategy<Value = Message> {
         Just(Message::ReadRaw),
         Just(Message::Stop),
         Just(Message::ReadCalibration),
+        Just(Message::ReadControl),
         (prop_oneof![0u8..4, Just(0xFF)], any::<u16>()).prop_map(|(band, extension)| {
             Message::Calibrate(CalibrateOp::ZeroAt { band, extension })
         }),
@@ -133,8 +160,8 @@ pub fn message_strategy() -> impl Strategy<Value = Message> {
                 scale_ppm: s
             }),
         }),
-        (any::<u64>(), 1u8..=9).prop_map(|(id, command)| Message::Ack { id, command }),
-        (any::<u64>(), 1u8..=9, 1u8..=3).prop_map(|(id, command, c)| Message::Nack {
+        (any::<u64>(), 1u8..=10).prop_map(|(id, command)| Message::Ack { id, command }),
+        (any::<u64>(), 1u8..=10, 1u8..=3).prop_map(|(id, command, c)| Message::Nack {
             id,
             command,
             code: [

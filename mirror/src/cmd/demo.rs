@@ -153,11 +153,13 @@ pub fn print_report(r: &DemoReport) {
     match r.actuated_tracking_rms_mm {
         Some(x) => eprintln!(
             "actuated studio C: followed {} geometries; tracking RMS {x:.2} mm from B's surface \
-             (retarget fit {}, motors and sensors against the prediction {}); follow time {}",
+             (retarget fit {}, motors and sensors against the prediction {}); follow time {}; \
+             {} band motors stopped by a fault",
             r.actuated_frames,
             mm(r.actuated_fit_rms_mm),
             mm(r.actuated_prediction_rms_mm),
-            ms(&r.actuated_follow_ms)
+            ms(&r.actuated_follow_ms),
+            r.actuated_stopped_bands
         ),
         None => eprintln!("actuated studio C: none"),
     }

@@ -9,6 +9,7 @@ use meshtwin_bridge::{
     Bridge, BridgeConfig, PipeEnd, SimRelay, mesh_of_scene, pipe, start_sim_with_source,
     targets_from_reading,
 };
+use meshtwin_firmware::control::ControlFault;
 use meshtwin_firmware::packet::ModuleKind;
 use meshtwin_meshsim::SimConfig;
 
@@ -37,6 +38,13 @@ pub trait ActuatedStudio: Send {
     /// The shape the last targets should give (the inverse solve's prediction), if known.
     fn predicted(&self) -> Option<&Geometry> {
         None
+    }
+
+    /// Bands whose motor its mesh stopped on its own (a stall, a motor turning the wrong
+    /// way, a sensor fault, a timeout: the modules' control records), summed over every set
+    /// of targets that was not reached; 0 for a mesh that cannot tell.
+    fn stopped_bands(&self) -> u64 {
+        0
     }
 }
 
@@ -85,6 +93,9 @@ pub struct ActuatedCounts {
     pub targets_failed: u64,
     /// Times the motors did not reach every target within the settle time.
     pub not_settled: u64,
+    /// Bands found stopped by a fault (the modules' control sweep, read each time the
+    /// targets were not reached), summed; each is logged with its module, band and fault.
+    pub stopped_bands: u64,
     /// RMS, over every band of the last achieved shape, of reading minus target, metres.
     pub band_error_rms: f64,
     /// Seconds spent in the inverse solve, in total.
@@ -109,6 +120,7 @@ pub struct SimulatedActuated {
     targets: Option<Frame>,
     predicted: Option<Geometry>,
     counts: ActuatedCounts,
+    faults: Vec<(Option<usize>, usize, ControlFault)>,
 }
 
 impl SimulatedActuated {
@@ -164,12 +176,45 @@ impl SimulatedActuated {
             targets: None,
             predicted: None,
             counts: ActuatedCounts::default(),
+            faults: Vec::new(),
         })
     }
 
     /// What it did so far.
     pub fn counts(&self) -> ActuatedCounts {
         self.counts
+    }
+
+    /// The bands found stopped by a fault the last time the targets were not reached: (scene
+    /// edge, band, fault), the edge `None` for a module not in the scene.
+    pub fn last_faults(&self) -> &[(Option<usize>, usize, ControlFault)] {
+        &self.faults
+    }
+
+    /// Reads the modules' band controllers and counts, and logs, every band a fault stopped:
+    /// why a set of targets was not reached, when a motor is to blame.
+    fn read_faults(&mut self) -> Result<()> {
+        let sweep = self
+            .bridge
+            .control_sweep()
+            .map_err(|e| MirrorError::Source(format!("studio C's mesh: {e}")))?;
+        if !sweep.complete {
+            tracing::warn!(
+                "studio C: the control sweep came back incomplete ({} of {} modules)",
+                sweep.status.len(),
+                self.order.len()
+            );
+        }
+        self.faults.clear();
+        for (id, band, fault) in sweep.faults() {
+            let edge = self.order.iter().position(|&o| o == id);
+            self.faults.push((edge, band, fault));
+            tracing::warn!(
+                "studio C: module {id:#018x} (edge {edge:?}) band {band}: motor stopped: {fault:?}"
+            );
+            self.counts.stopped_bands += 1;
+        }
+        Ok(())
     }
 
     /// Largest and RMS difference between the sensed bands of `frame` and the targets,
@@ -251,6 +296,7 @@ impl ActuatedStudio for SimulatedActuated {
             if reached || Instant::now() >= deadline {
                 if !reached {
                     self.counts.not_settled += 1;
+                    self.read_faults()?;
                 }
                 if let Some((_, rms)) = error {
                     self.counts.band_error_rms = rms;
@@ -265,5 +311,9 @@ impl ActuatedStudio for SimulatedActuated {
 
     fn predicted(&self) -> Option<&Geometry> {
         self.predicted.as_ref()
+    }
+
+    fn stopped_bands(&self) -> u64 {
+        self.counts.stopped_bands
     }
 }
