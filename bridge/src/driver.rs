@@ -1,7 +1,7 @@
 //! The thin driver: the firmware crate's sans-I/O [`Requester`] and [`Enumerator`] run over a
 //! [`Link`] on the wall clock, giving a mesh map and then one [`Frame`] per sweep.
 
-use std::collections::{BTreeMap, HashMap, VecDeque};
+use std::collections::{BTreeMap, VecDeque};
 use std::time::{Duration, Instant};
 
 use meshtwin::{Frame, Sensors};
@@ -117,6 +117,10 @@ pub struct Stats {
     /// Frames held back to the pace of the last nearly complete sweep (more than half of
     /// their modules missing, after a relay reset or with the mesh cut off).
     pub paced_frames: u64,
+    /// Records of a sweep from a module ID already heard in that sweep, dropped (the first
+    /// is kept): two modules that share one ID (the neighbour tables then disagree too,
+    /// [`MapProblem::OneSided`]), or a module that answered twice.
+    pub duplicate_records: u64,
 }
 
 impl std::fmt::Display for Stats {
@@ -125,7 +129,7 @@ impl std::fmt::Display for Stats {
             f,
             "frames {}, missing {}, incomplete sweeps {}, timed-out sweeps {}, CRC/format errors {}, \
              timeouts {}, failed commands {}, stray {}, relay resets {}, topology changes {}, checks {}, \
-             port losses {}, reopens {}, paced {}",
+             port losses {}, reopens {}, paced {}, duplicate records {}",
             self.frames,
             self.missing_readings,
             self.incomplete_sweeps,
@@ -139,9 +143,30 @@ impl std::fmt::Display for Stats {
             self.health_checks,
             self.port_losses,
             self.port_reopens,
-            self.paced_frames
+            self.paced_frames,
+            self.duplicate_records
         )
     }
+}
+
+/// Adds each record's body (as `body` gives it, skipped where `None`) under its module ID
+/// unless that ID is already there; returns how many were already there.
+fn keep_first<T>(
+    into: &mut BTreeMap<u64, T>,
+    records: &[Record],
+    body: impl Fn(&RecordData) -> Option<T>,
+) -> u64 {
+    let mut duplicates = 0;
+    for r in records {
+        let Some(v) = body(&r.data) else { continue };
+        match into.entry(r.id) {
+            std::collections::btree_map::Entry::Occupied(_) => duplicates += 1,
+            std::collections::btree_map::Entry::Vacant(e) => {
+                e.insert(v);
+            }
+        }
+    }
+    duplicates
 }
 
 /// A cable as the neighbour tables give it: (module, port) to (module, port), listed from
@@ -468,9 +493,8 @@ impl<L: Link> Bridge<L> {
             while let Some(ev) = self.events.pop_front() {
                 match ev {
                     Event::SweepBatch(b) if b.sweep == sweep => {
-                        for r in &b.records {
-                            records.entry(r.id).or_insert(r.data);
-                        }
+                        let duplicates = keep_first(&mut records, &b.records, |d| Some(*d));
+                        self.count_duplicates(duplicates, sweep);
                         if b.flags & sweep_flags::LAST != 0 {
                             let complete = b.flags & sweep_flags::INCOMPLETE == 0;
                             return Ok((records, complete));
@@ -480,6 +504,17 @@ impl<L: Link> Bridge<L> {
                     _ => {}
                 }
             }
+        }
+    }
+
+    /// Counts records dropped as duplicates in `sweep`, with a warning.
+    fn count_duplicates(&mut self, duplicates: u64, sweep: u16) {
+        if duplicates > 0 {
+            tracing::warn!(
+                "sweep {sweep}: {duplicates} record(s) from a module ID already heard in it \
+                 dropped (two modules with one ID?)"
+            );
+            self.stats.duplicate_records += duplicates;
         }
     }
 
@@ -721,18 +756,18 @@ impl<L: Link> Bridge<L> {
             self.config.margin_us,
             self.now_us(),
         )?;
-        let mut got: HashMap<u64, Lengths> = HashMap::new();
+        let mut got: BTreeMap<u64, Lengths> = BTreeMap::new();
         let (mut incomplete, mut timed_out) = (false, false);
         'sweep: loop {
             self.pump(Duration::from_millis(50))?;
             while let Some(ev) = self.events.pop_front() {
                 match ev {
                     Event::SweepBatch(b) if b.sweep == sweep => {
-                        for r in &b.records {
-                            if let RecordData::Lengths(l) = r.data {
-                                got.entry(r.id).or_insert(l);
-                            }
-                        }
+                        let duplicates = keep_first(&mut got, &b.records, |d| match d {
+                            RecordData::Lengths(l) => Some(*l),
+                            _ => None,
+                        });
+                        self.count_duplicates(duplicates, sweep);
                         if b.flags & sweep_flags::LAST != 0 {
                             incomplete = b.flags & sweep_flags::INCOMPLETE != 0;
                             break 'sweep;
@@ -795,5 +830,62 @@ impl<L: Link> Bridge<L> {
             incomplete,
             timed_out,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use meshtwin_firmware::packet::{BandStatus, Identity, ModuleKind};
+
+    fn lengths(length: u16) -> RecordData {
+        RecordData::Lengths(Lengths {
+            status: [BandStatus::Ok; 4],
+            extension: [0; 4],
+            length,
+            bend: [0, 0],
+        })
+    }
+
+    #[test]
+    fn a_second_record_of_one_module_id_is_counted_and_the_first_kept() {
+        let identity = RecordData::Identity(Identity {
+            kind: ModuleKind::Sensing,
+            firmware: [0, 2],
+            bands: 0x0F,
+            uptime_ms: 0,
+        });
+        let records = [
+            Record {
+                id: 7,
+                data: lengths(30_000),
+            },
+            Record {
+                id: 8,
+                data: lengths(31_000),
+            },
+            // Two modules sharing ID 7.
+            Record {
+                id: 7,
+                data: lengths(45_000),
+            },
+            // Not a lengths record: skipped, not a duplicate.
+            Record {
+                id: 8,
+                data: identity,
+            },
+        ];
+        let mut got = BTreeMap::new();
+        let length = |d: &RecordData| match d {
+            RecordData::Lengths(l) => Some(l.length),
+            _ => None,
+        };
+        let dup = keep_first(&mut got, &records, length);
+        assert_eq!(dup, 1);
+        assert_eq!(got, BTreeMap::from([(7, 30_000), (8, 31_000)]));
+        // A later batch of the same sweep: ID 8 again.
+        let dup = keep_first(&mut got, &records[1..2], length);
+        assert_eq!(dup, 1);
+        assert_eq!(got[&8], 31_000);
     }
 }
