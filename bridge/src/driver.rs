@@ -56,6 +56,10 @@ pub struct BridgeConfig {
     /// neighbours from their hellos, so cable checks wait three periods before they trust
     /// what it says.
     pub hello_period_us: u64,
+    /// Number of the first sweep; `None`: taken from the system clock, so that a program
+    /// restarted within a second does not reuse the numbers its last run's sweeps had, which
+    /// the modules still remember and would decline.
+    pub first_sweep: Option<u16>,
 }
 
 /// Soonest a health check follows the last one when a frame looks wrong, microseconds.
@@ -76,6 +80,7 @@ impl Default for BridgeConfig {
             check_interval_us: Some(1_000_000),
             hello_period_us: meshtwin_firmware::config::Settings::DEFAULT.hello_period_ms as u64
                 * 1000,
+            first_sweep: None,
         }
     }
 }
@@ -147,6 +152,17 @@ impl std::fmt::Display for Stats {
             self.duplicate_records
         )
     }
+}
+
+/// A first sweep number from the system clock: its milliseconds (modulo 2^16). A run numbers
+/// fewer sweeps than it lasts milliseconds (a sweep takes several), so a program restarted
+/// at once starts past the last number its previous run reached, which the modules may
+/// still remember.
+fn sweep_from_clock() -> u16 {
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap_or_default();
+    (now.as_millis() % 65_536) as u16
 }
 
 /// Adds each record's body (as `body` gives it, skipped where `None`) under its module ID
@@ -293,7 +309,10 @@ impl<L: Link> Bridge<L> {
     pub fn connect(link: L, config: BridgeConfig) -> Result<Self, BridgeError> {
         let mut b = Bridge {
             link,
-            requester: Requester::new(config.requester),
+            requester: Requester::with_first_sweep(
+                config.requester,
+                config.first_sweep.unwrap_or_else(sweep_from_clock),
+            ),
             config,
             start: Instant::now(),
             map: MeshMap::default(),

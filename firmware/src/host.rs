@@ -108,12 +108,20 @@ pub struct Requester {
 }
 
 impl Requester {
-    /// A requester with no command in flight.
+    /// A requester with no command in flight; its first sweep is number 1.
     pub fn new(config: RequesterConfig) -> Self {
+        Self::with_first_sweep(config, 1)
+    }
+
+    /// A requester whose first sweep is number `first`. Modules decline a sweep number they
+    /// joined in the last second or so (`docs/protocol.md`, section 7): a program that
+    /// restarts and numbers from 1 again would find its first sweeps declined, so a host
+    /// with a clock starts somewhere else each run ([`Requester::new`] is for tests).
+    pub fn with_first_sweep(config: RequesterConfig, first: u16) -> Self {
         Self {
             config,
             next_tag: 1,
-            next_sweep: 1,
+            next_sweep: first,
             pending: heapless::Vec::new(),
             sweep: None,
             tx: Deque::new(),

@@ -369,4 +369,11 @@ fn a_sweep_number_the_relay_declines_ends_the_sweep_incomplete() {
     // The next number is new to every module.
     let (records, flags, _) = run_sweep(&mut mesh, Query::Identity);
     assert_eq!((records.len(), flags), (n, sweep_flags::LAST));
+    // A restart that numbers from elsewhere (the bridge takes its clock's milliseconds) is
+    // answered at once, across the wrap of the 16-bit numbers as well.
+    mesh.host = Requester::with_first_sweep(RequesterConfig::default(), u16::MAX);
+    for _ in 0..2 {
+        let (records, flags, _) = run_sweep(&mut mesh, Query::Identity);
+        assert_eq!((records.len(), flags), (n, sweep_flags::LAST));
+    }
 }
