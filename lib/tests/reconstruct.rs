@@ -638,3 +638,43 @@ fn a_face_twisted_through_itself_is_flagged_naming_its_crossing_members() {
         "{crossing:?}"
     );
 }
+
+/// Two frames of the demo's stream (`meshtwin demo --frames 30`): the wall sculpted by the
+/// demo's person, read through the simulated serial mesh (`SerialSource::simulated`), saved
+/// as the bridge gave them. The second, solved warm from the first's answer, sits where
+/// compressed members leave the full matrix indefinite: its tension-only steps were 0.02 to
+/// 0.04 mm long and the energy fell two to four times what they predicted, and it ran out of
+/// its 200 iterations (256 to converge) until such steps were extended along their direction
+/// (`docs/bench.md`, "Steps the matrix gets wrong").
+#[test]
+fn a_warm_frame_on_tension_only_steps_converges_within_the_default_budget() {
+    let read = |name: &str| {
+        let path = format!("{}/tests/data/frames/{name}", env!("CARGO_MANIFEST_DIR"));
+        Frame::read(std::fs::read(&path).unwrap().as_slice()).unwrap()
+    };
+    let options = Options::default();
+    let mut r = Reconstructor::new(wall());
+    let first = r
+        .solve(&read("demo-wall-30-frame0.json"), &options)
+        .unwrap();
+    assert!(first.converged, "{:?}", first.warnings);
+    let second = r
+        .solve(&read("demo-wall-30-frame1.json"), &options)
+        .unwrap();
+    assert!(
+        second.converged && second.iterations <= options.max_iterations,
+        "{} iterations: {:?}",
+        second.iterations,
+        second.warnings
+    );
+    // The warm answer is the cold one.
+    let cold = Reconstructor::new(wall())
+        .solve(&read("demo-wall-30-frame1.json"), &options)
+        .unwrap();
+    assert!(cold.converged);
+    assert!(
+        max_distance(&second, &cold) < 1e-5,
+        "{} m apart",
+        max_distance(&second, &cold)
+    );
+}

@@ -59,6 +59,14 @@ const RHO_GOOD: f64 = 0.75;
 /// certificate 7 % above the tolerance at an energy flat to 13 digits.
 const REGROW_HOLD: u32 = 1;
 
+/// Agreement above which a whole step of the tension-only matrix (the full one indefinite) is
+/// followed further along its direction ([`MAX_EXTENSIONS`] doublings at most): a decrease
+/// well above the predicted one says the step is too short, not too long.
+const RHO_EXTEND: f64 = 1.5;
+
+/// Doublings of a step that [`RHO_EXTEND`] lets go on.
+const MAX_EXTENSIONS: usize = 6;
+
 /// Agreement below which an accepted step still shrinks the trust radius (to
 /// [`RADIUS_SHRINK`] of its length): the model is poor at that length.
 const RHO_POOR: f64 = 0.25;
@@ -247,6 +255,33 @@ pub(crate) fn solve(
             iterations, energy, trial, predicted, rho, lambda, step_norm, corrected, "lm step"
         );
         if trial.is_finite() && rho > 0.0 {
+            // A whole step from the tension-only matrix that lowered the energy by well more
+            // than it predicted: the compressed members' negative curvature it leaves out
+            // runs along the step, whose length the matrix underestimates. Go on along it,
+            // doubling, while the energy falls, within the trust radius.
+            let mut extended = 0;
+            if indefinite && rho > RHO_EXTEND && scale == 1.0 {
+                let mut total = 1.0;
+                while extended < MAX_EXTENSIONS && 2.0 * total * full_norm <= radius {
+                    before.copy_from_slice(&p.x);
+                    apply(p, &step, total);
+                    p.evaluate(true);
+                    let e = p.energy();
+                    if e.is_finite() && e < trial {
+                        trial = e;
+                        total *= 2.0;
+                        extended += 1;
+                        at_point = true;
+                    } else {
+                        p.x.copy_from_slice(&before);
+                        at_point = false;
+                        break;
+                    }
+                }
+            }
+            if extended > 0 {
+                tracing::trace!(iterations, extended, trial, "lm step extended");
+            }
             lambda *= (1.0f64 / 3.0).max(1.0 - (2.0 * rho - 1.0).powi(3));
             lambda = lambda.max(1e-12);
             nu = 2.0;
