@@ -469,14 +469,10 @@ impl<L: Link> Bridge<L> {
     /// One neighbours sweep: every module's table, or `None` when the sweep timed out or came
     /// back incomplete (then it proves nothing).
     fn neighbour_sweep(&mut self) -> Result<Option<BTreeMap<u64, NeighbourTable>>, BridgeError> {
-        let (records, complete) = self.sweep_records(Query::Neighbours)?;
-        let tables = records
-            .into_iter()
-            .filter_map(|(id, d)| match d {
-                RecordData::Neighbours(t) => Some((id, t)),
-                _ => None,
-            })
-            .collect();
+        let (tables, complete) = self.sweep_records(Query::Neighbours, |d| match d {
+            RecordData::Neighbours(t) => Some(*t),
+            _ => None,
+        })?;
         Ok(complete.then_some(tables))
     }
 
@@ -484,23 +480,20 @@ impl<L: Link> Bridge<L> {
     /// driving an actuated mesh learns which motors stopped on their own and why
     /// ([`ControlStatus::faults`]). Modules of firmware 0.1 do not answer it.
     pub fn control_sweep(&mut self) -> Result<ControlSweep, BridgeError> {
-        let (records, complete) = self.sweep_records(Query::Control)?;
-        let status = records
-            .into_iter()
-            .filter_map(|(id, d)| match d {
-                RecordData::Control(c) => Some((id, c)),
-                _ => None,
-            })
-            .collect();
+        let (status, complete) = self.sweep_records(Query::Control, |d| match d {
+            RecordData::Control(c) => Some(*c),
+            _ => None,
+        })?;
         Ok(ControlSweep { status, complete })
     }
 
-    /// One sweep of `query`: the first record of each module, and whether the sweep ended
-    /// complete (not timed out, not marked incomplete).
-    fn sweep_records(
+    /// One sweep of `query`: the first record of each module (its body as `body` takes it),
+    /// and whether the sweep ended complete (not timed out, not marked incomplete).
+    fn sweep_records<T>(
         &mut self,
         query: Query,
-    ) -> Result<(BTreeMap<u64, RecordData>, bool), BridgeError> {
+        body: impl Fn(&RecordData) -> Option<T>,
+    ) -> Result<(BTreeMap<u64, T>, bool), BridgeError> {
         self.events.clear();
         let budget = self.budget_for(query);
         let sweep = self
@@ -512,7 +505,7 @@ impl<L: Link> Bridge<L> {
             while let Some(ev) = self.events.pop_front() {
                 match ev {
                     Event::SweepBatch(b) if b.sweep == sweep => {
-                        let duplicates = keep_first(&mut records, &b.records, |d| Some(*d));
+                        let duplicates = keep_first(&mut records, &b.records, &body);
                         self.count_duplicates(duplicates, sweep);
                         if b.flags & sweep_flags::LAST != 0 {
                             let complete = b.flags & sweep_flags::INCOMPLETE == 0;

@@ -116,7 +116,7 @@ impl Requester {
     /// A requester whose first sweep is number `first`. Modules decline a sweep number they
     /// joined in the last second or so (`docs/protocol.md`, section 7): a program that
     /// restarts and numbers from 1 again would find its first sweeps declined, so a host
-    /// with a clock starts somewhere else each run ([`Requester::new`] is for tests).
+    /// with a clock starts somewhere else each run (the bridge: its clock's milliseconds).
     pub fn with_first_sweep(config: RequesterConfig, first: u16) -> Self {
         Self {
             config,

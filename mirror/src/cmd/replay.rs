@@ -97,35 +97,25 @@ fn schedule(t: impl Iterator<Item = f64>, mut long: impl FnMut(usize, f64)) -> V
 mod tests {
     use super::*;
 
+    /// The error of replaying a file named `name` holding `text`.
+    fn replay_error(name: &str, text: &str) -> String {
+        let dir = tempfile::tempdir().unwrap();
+        let file = dir.path().join(name);
+        std::fs::write(&file, text).unwrap();
+        run(&ReplayArgs { file, fast: true })
+            .unwrap_err()
+            .to_string()
+    }
+
     #[test]
     fn a_file_of_no_frame_is_an_error_not_an_empty_replay() {
-        let dir = tempfile::tempdir().unwrap();
-        let file = dir.path().join("notes.txt");
-        std::fs::write(&file, "not a recording\nat all\n").unwrap();
-        let err = run(&ReplayArgs {
-            file: file.clone(),
-            fast: true,
-        })
-        .unwrap_err()
-        .to_string();
+        let err = replay_error("notes.txt", "not a recording\nat all\n");
         assert!(
             err.contains("no frame in it") && err.contains("notes.txt"),
             "{err}"
         );
-    }
-
-    #[test]
-    fn an_empty_file_is_an_error_not_an_empty_replay() {
-        let dir = tempfile::tempdir().unwrap();
         for (name, text) in [("empty.jsonl", ""), ("blank.jsonl", "\n \n\n")] {
-            let file = dir.path().join(name);
-            std::fs::write(&file, text).unwrap();
-            let err = run(&ReplayArgs {
-                file: file.clone(),
-                fast: true,
-            })
-            .unwrap_err()
-            .to_string();
+            let err = replay_error(name, text);
             assert!(
                 err.contains("no frame in it")
                     && err.contains("empty or blank")
