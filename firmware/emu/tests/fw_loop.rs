@@ -6,6 +6,7 @@
 //! piece fails the test instead.
 
 use meshtwin_firmware::calibration::{BandCalibration, StoredState};
+use meshtwin_firmware::control::ControlState;
 use meshtwin_firmware::host::RequesterConfig;
 use meshtwin_firmware::ladder::CELL_UM;
 use meshtwin_firmware::packet::{
@@ -211,6 +212,24 @@ fn actuated_module_drives_its_motors_and_keeps_calibration_in_flash() {
     assert!(d2 <= -150, "band 2 duty {d2} per mille: {:?}", st.motors);
     assert_eq!(st.motors[1].level, 0);
     assert_eq!(st.motors[3].level, 0);
+    // The board's control record says so: bands 0 and 2 driving, at their targets' values.
+    let (r, _) = host
+        .request(&route, Message::ReadControl, 500_000)
+        .expect("run")
+        .expect("module answers");
+    let Message::Reply(Record {
+        data: RecordData::Control(c),
+        ..
+    }) = r
+    else {
+        panic!("{r:?}")
+    };
+    assert_eq!(c.bands[0].state, ControlState::Driving, "{c:?}");
+    assert_eq!(c.bands[2].state, ControlState::Driving, "{c:?}");
+    assert_eq!(c.bands[0].target, targets.extension[0]);
+    assert_eq!(c.bands[2].target, targets.extension[2]);
+    assert!(c.bands[0].duty > 0 && c.bands[2].duty < 0, "{c:?}");
+    assert_eq!(c.bands[1].state, ControlState::Idle);
 
     // Stop: every drive off.
     let (r, _) = host
