@@ -15,6 +15,7 @@ pub mod frame;
 pub mod generate;
 pub mod geometry;
 pub mod inverse;
+pub mod layout;
 pub mod measure;
 pub mod module;
 pub mod overlap;
