@@ -7,6 +7,7 @@
 //! over a [`Link`] on the wall clock and turns sweeps into [`meshtwin::Frame`]s.
 #![warn(missing_docs)]
 
+pub mod discover;
 pub mod driver;
 pub mod link;
 pub mod matching;
@@ -15,6 +16,7 @@ pub mod record;
 pub mod scene_mesh;
 pub mod simulate;
 
+pub use discover::{DiscoverError, DiscoverNote, DiscoverOptions, Discovered, End, discover};
 pub use driver::{
     Bridge, BridgeConfig, BridgeError, CHECK_SOON_US, Cable, ControlSweep, Notice, Stats,
     SweepFrame,
