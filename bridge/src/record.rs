@@ -15,6 +15,10 @@ pub enum RecordError {
     /// Reading or writing the file failed.
     #[error("recording: {0}")]
     Io(#[from] std::io::Error),
+    /// A frame [`Recorder::write`] refused, as the reader would refuse its line (a time or
+    /// reading that is not finite); nothing of it was written.
+    #[error("recording: frame not written: {0}")]
+    Frame(#[from] meshtwin::Error),
     /// A line other than a torn last one is not a frame.
     #[error("recording line {line}: {message}")]
     BadLine {
@@ -66,10 +70,16 @@ impl Recorder {
     }
 
     /// Writes one frame as a line and flushes it; syncs the file to the disk when the last
-    /// sync is [`SYNC_EVERY`] old.
+    /// sync is [`SYNC_EVERY`] old. A frame [`read_recording`] would refuse (a time or reading
+    /// that is not finite, which JSON can only write as `null`) is refused with
+    /// [`RecordError::Frame`] and nothing of it is written: a complete line the reader
+    /// refuses would make the whole recording unreadable.
     pub fn write(&mut self, frame: &Frame) -> Result<(), RecordError> {
-        serde_json::to_writer(&mut self.out, frame).map_err(std::io::Error::other)?;
-        self.out.write_all(b"\n")?;
+        // The whole line is made before any of it is written.
+        let mut line = Vec::new();
+        frame.write(&mut line)?;
+        line.push(b'\n');
+        self.out.write_all(&line)?;
         self.out.flush()?;
         if self.synced.elapsed() >= SYNC_EVERY {
             self.sync()?;
@@ -253,6 +263,34 @@ mod tests {
         drop(r);
         let rec = read_recording(std::fs::read(&path).unwrap().as_slice()).unwrap();
         assert_eq!(rec.frames, vec![frame(0), frame(1)]);
+    }
+
+    #[test]
+    fn a_frame_that_is_not_finite_is_refused_and_the_recording_stays_readable() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rec.jsonl");
+        let mut r = Recorder::append(&path).unwrap();
+        r.write(&frame(0)).unwrap();
+        // JSON has no NaN: written as it is, `null` would make a complete line the reader
+        // refuses, and no frame of the recording could be replayed.
+        let mut bad = frame(1);
+        bad.t = f64::NAN;
+        let err = r.write(&bad).unwrap_err().to_string();
+        assert!(err.contains("not finite"), "{err}");
+        let mut bad = frame(1);
+        bad.edges[0] = Some(Reading::Length {
+            length: f64::INFINITY,
+        });
+        let err = r.write(&bad).unwrap_err().to_string();
+        assert!(
+            err.contains("edge 0") && err.contains("not finite"),
+            "{err}"
+        );
+        r.write(&frame(2)).unwrap();
+        drop(r);
+        let rec = read_recording(std::fs::read(&path).unwrap().as_slice()).unwrap();
+        assert_eq!(rec.frames, vec![frame(0), frame(2)]);
+        assert!(rec.torn.is_empty(), "{:?}", rec.torn);
     }
 
     #[test]
