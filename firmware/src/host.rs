@@ -83,7 +83,8 @@ pub enum Event {
     },
     /// A frame from the relay did not decode.
     Rejected(DecodeError),
-    /// A valid frame that answers nothing in flight (a late duplicate).
+    /// A valid frame that answers nothing in flight (a late duplicate, or a sweep reply of
+    /// another query than the running sweep's).
     Stray(Packet),
 }
 
@@ -102,7 +103,7 @@ pub struct Requester {
     next_tag: u16,
     next_sweep: u16,
     pending: heapless::Vec<Pending, WINDOW>,
-    sweep: Option<(u16, u64)>,
+    sweep: Option<(u16, Query, u64)>,
     tx: Deque<u8, HOST_TX_CAPACITY>,
     rx: FrameDecoder,
 }
@@ -212,6 +213,7 @@ impl Requester {
         self.next_sweep = self.next_sweep.wrapping_add(1);
         self.sweep = Some((
             sweep,
+            query,
             now_us + budget_us as u64 + self.config.sweep_slack_us,
         ));
         Ok(sweep)
@@ -248,7 +250,13 @@ impl Requester {
                     None => Some(Event::Stray(Packet::Routed(r))),
                 }
             }
-            Packet::SweepReply(mut s) if self.sweep.is_some_and(|(n, _)| n == s.sweep) => {
+            // A reply of another query is no answer to this sweep, whatever its number (the
+            // modules drop one too: `DropReason::StraySweepReply`).
+            Packet::SweepReply(mut s)
+                if self
+                    .sweep
+                    .is_some_and(|(n, q, _)| n == s.sweep && q == s.query) =>
+            {
                 if s.flags & sweep_flags::LAST != 0 {
                     self.sweep = None;
                 }
@@ -263,7 +271,7 @@ impl Requester {
 
     /// Handles timeouts (resending or failing commands); call until `None`.
     pub fn poll(&mut self, now_us: u64) -> Option<Event> {
-        if let Some((sweep, due)) = self.sweep
+        if let Some((sweep, _, due)) = self.sweep
             && now_us >= due
         {
             self.sweep = None;
@@ -296,7 +304,7 @@ impl Requester {
     /// Earliest time [`Requester::poll`] has work, if any.
     pub fn next_deadline_us(&self) -> Option<u64> {
         let a = self.pending.iter().map(|q| q.due_us).min();
-        let b = self.sweep.map(|(_, d)| d);
+        let b = self.sweep.map(|(_, _, d)| d);
         match (a, b) {
             (Some(a), Some(b)) => Some(a.min(b)),
             (a, b) => a.or(b),

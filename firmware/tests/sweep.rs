@@ -377,3 +377,60 @@ fn a_sweep_number_the_relay_declines_ends_the_sweep_incomplete() {
         assert_eq!((records.len(), flags), (n, sweep_flags::LAST));
     }
 }
+
+#[test]
+fn a_sweep_reply_of_another_query_is_stray_and_does_not_end_the_sweep() {
+    use meshtwin_firmware::frame::encode_frame;
+    use meshtwin_firmware::host::{Requester, RequesterConfig};
+    let mut host = Requester::new(RequesterConfig::default());
+    let sweep = host.sweep(Query::Control, 200_000, 2_000, 0).unwrap();
+    let reply = |query, records: &[Record]| {
+        encode_frame(&Packet::SweepReply(SweepReply {
+            sweep,
+            query,
+            flags: sweep_flags::LAST,
+            records: heapless::Vec::from_slice(records).unwrap(),
+        }))
+    };
+    let feed = |host: &mut Requester, wire: &[u8]| {
+        let events: Vec<Event> = wire
+            .iter()
+            .filter_map(|&b| host.receive_byte(b, 10))
+            .collect();
+        events
+    };
+    // The number of the running sweep, but records of another kind (a module's reply to a
+    // sweep of the same number from before a restart, or a faulty one): not this sweep's
+    // answer, so it neither ends it nor passes for a complete sweep of no record.
+    let identity = Record {
+        id: 7,
+        data: RecordData::Identity(Identity {
+            kind: ModuleKind::Sensing,
+            firmware: [0, 2],
+            bands: 0x0F,
+            uptime_ms: 5,
+        }),
+    };
+    let events = feed(&mut host, &reply(Query::Identity, &[identity]));
+    assert!(
+        matches!(events.as_slice(), [Event::Stray(Packet::SweepReply(_))]),
+        "{events:?}"
+    );
+    // The sweep's own reply still ends it.
+    let control = Record {
+        id: 7,
+        data: RecordData::Control(ControlStatus {
+            bands: [BandControl {
+                state: meshtwin_firmware::control::ControlState::Idle,
+                target: 0,
+                duty: 0,
+            }; 4],
+        }),
+    };
+    let events = feed(&mut host, &reply(Query::Control, &[control]));
+    assert!(
+        matches!(events.as_slice(), [Event::SweepBatch(b)] if b.records.len() == 1),
+        "{events:?}"
+    );
+    assert_eq!(host.next_deadline_us(), None);
+}
