@@ -241,8 +241,9 @@ pub fn run(args: &BridgeArgs) -> Result<()> {
             .next_frame_oriented(&order, &reversed, sensors)
             .with_context(|| format!("reading frames from {}", args.port))?;
         count += 1;
-        if let Some(r) = recorder.as_mut() {
-            r.write(&f.frame)?;
+        if let (Some(r), Some(p)) = (recorder.as_mut(), &args.record) {
+            r.write(&f.frame)
+                .with_context(|| format!("recording {}", p.display()))?;
         }
         for n in bridge.take_notices() {
             eprintln!("warning: {n}");
