@@ -1,4 +1,5 @@
-//! Randomised decoder test (runs in `cargo test`; the fuzz targets under `fuzz/` go deeper):
+//! Randomised decoder test (runs in `cargo test`; the fuzz targets under `fuzz/` go deeper, and
+//! the requester's and the module ports' targets run here too):
 //! random and mutated byte strings never panic a decoder, and every accepted frame re-encodes
 //! to exactly the bytes that were accepted.
 
@@ -116,4 +117,89 @@ fn random_and_mutated_inputs_never_panic_and_accepted_frames_re_encode() {
         accepted_wire <= 2,
         "{accepted_wire} corrupted wire frames accepted"
     );
+}
+
+/// Wire bytes: pure noise, or documented frames (sweep replies and replies of every kind, the
+/// control record among them) mutated, some of them concatenated.
+fn wire_stream(rng: &mut SmallRng, seeds: &[Vec<u8>]) -> Vec<u8> {
+    let mut wire = Vec::new();
+    for _ in 0..rng.random_range(1..6) {
+        if rng.random_range(0..4) == 0 {
+            let n = rng.random_range(0..200);
+            wire.extend((0..n).map(|_| rng.random::<u8>()));
+        } else {
+            let mut body = seeds[rng.random_range(0..seeds.len())].clone();
+            if rng.random_range(0..2) == 0 {
+                mutate(rng, &mut body);
+            }
+            let mut w = frame_body(&body[..body.len().min(MAX_BODY)]).to_vec();
+            if rng.random_range(0..4) == 0 {
+                mutate(rng, &mut w);
+            }
+            wire.extend(w);
+        }
+    }
+    wire
+}
+
+/// The body of the fuzz target `firmware/fuzz/fuzz_targets/requester.rs` in `cargo test`:
+/// bytes from the relay never panic the computer-side requester.
+#[test]
+fn random_and_mutated_relay_bytes_never_panic_the_requester() {
+    use meshtwin_firmware::host::{Requester, RequesterConfig};
+    use meshtwin_firmware::packet::{Message, Query};
+    let mut rng = SmallRng::seed_from_u64(11);
+    let seeds = seeds();
+    for round in 0..5_000 {
+        let mut r = Requester::new(RequesterConfig::default());
+        let _ = r.send(&[1, 2], Message::Identify, 0);
+        let query = [Query::Lengths, Query::Control, Query::Identity][round % 3];
+        let _ = r.sweep(query, 1000, 100, 0);
+        for (i, &b) in wire_stream(&mut rng, &seeds).iter().enumerate() {
+            let _ = r.receive_byte(b, i as u64);
+            while r.poll(i as u64 * 1000).is_some() {}
+        }
+    }
+}
+
+/// The body of the fuzz target `firmware/fuzz/fuzz_targets/module_ports.rs` in `cargo test`:
+/// bytes on any port of an actuated module, with time passing, never panic it, and what it
+/// sends on every port is valid frames.
+#[test]
+fn random_and_mutated_port_bytes_never_panic_a_module_and_it_sends_valid_frames() {
+    use meshtwin_firmware::packet::{ModuleKind, PORT_COUNT};
+    use meshtwin_firmware::{Action, Module, ModuleConfig};
+    let mut rng = SmallRng::seed_from_u64(12);
+    let seeds = seeds();
+    for _ in 0..1_000 {
+        let cfg = ModuleConfig {
+            id: 0x1234,
+            kind: ModuleKind::Actuated,
+            bands: 0x0F,
+        };
+        let mut m = Module::new(cfg, None, 0);
+        let mut now = 0u64;
+        let mut out: [FrameDecoder; PORT_COUNT] = core::array::from_fn(|_| FrameDecoder::new());
+        let mut buf = [0u8; 1024];
+        let wire = wire_stream(&mut rng, &seeds);
+        for chunk in wire.chunks(rng.random_range(1..40)) {
+            let port = rng.random_range(0..PORT_COUNT as u8);
+            now += rng.random_range(0..5_000u64);
+            m.receive(port, chunk, now);
+            while let Some(a) = m.poll(now) {
+                if a == Action::SampleAdc {
+                    let v = rng.random_range(0..4096u16);
+                    m.adc_sample(v, 4095 - v);
+                }
+            }
+            for p in 0..PORT_COUNT as u8 {
+                let n = m.pop_tx(p, &mut buf);
+                for &b in &buf[..n] {
+                    if let Some(r) = out[p as usize].push(b) {
+                        assert!(r.is_ok(), "module sent an invalid frame: {r:?}");
+                    }
+                }
+            }
+        }
+    }
 }
