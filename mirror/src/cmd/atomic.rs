@@ -69,6 +69,35 @@ pub fn check_distinct(paths: &[&Path]) -> Result<()> {
     Ok(())
 }
 
+/// Refuses, before a long command's work, outputs it could not write at its end: two that
+/// name one file ([`check_distinct`]), one that is a directory, one whose directory does not
+/// exist or is not a directory. A check, not a promise: the write itself can still fail (a
+/// full disk, a directory made read-only meanwhile), and then leaves every path as it was.
+pub fn check_outputs(paths: &[&Path]) -> Result<()> {
+    check_distinct(paths)?;
+    for path in paths {
+        let target = resolve(path)?;
+        if fs::metadata(&target).is_ok_and(|m| m.is_dir()) {
+            anyhow::bail!("output path {} is a directory", path.display());
+        }
+        let dir = dir_of(&target);
+        match fs::metadata(dir) {
+            Ok(m) if m.is_dir() => {}
+            Ok(_) => anyhow::bail!(
+                "output path {}: {} is not a directory",
+                path.display(),
+                dir.display()
+            ),
+            Err(e) => anyhow::bail!(
+                "output path {}: its directory {}: {e}",
+                path.display(),
+                dir.display()
+            ),
+        }
+    }
+    Ok(())
+}
+
 /// Refuses an output that is one of the command's inputs (also through a link, another
 /// spelling or a hard link): written, it would replace what the command read, and a failed
 /// or mistaken run would lose it. A device or pipe as output (`/dev/stdout`) replaces

@@ -7,7 +7,7 @@ use anyhow::{Context, Result, bail};
 use clap::Args;
 use meshtwin_bench::{BenchOptions, PeerSetup, Scenario, bench, peer, plot};
 
-use super::atomic::write_atomic;
+use super::atomic::{Output, check_outputs, write_all_atomic};
 use crate::cmd::out;
 
 /// Arguments of `meshtwin bench`.
@@ -55,6 +55,14 @@ pub fn run(args: &BenchArgs) -> Result<()> {
             "note: this is a debug build; timings are for `cargo run --release -p meshtwin-mirror -- bench`"
         );
     }
+    // The outputs are written after the whole bench (up to an hour): what would refuse them
+    // then is refused now.
+    let outputs: Vec<&std::path::Path> = [&args.json, &args.plot]
+        .into_iter()
+        .flatten()
+        .map(PathBuf::as_path)
+        .collect();
+    check_outputs(&outputs)?;
     let mut scenarios = Scenario::read_dir(&args.scenes)?;
     if !args.only.is_empty() {
         for name in &args.only {
@@ -93,19 +101,86 @@ pub fn run(args: &BenchArgs) -> Result<()> {
     }
     let report = bench(&scenarios, &opts, |line| eprintln!("{line}"))?;
     out!("{}", report.table().trim_end_matches('\n'))?;
+    // The report and the plot both or neither (two files of one run); a plot that cannot be
+    // drawn does not cost the report.
+    let svg = args.plot.as_ref().map(|_| plot::svg(&report));
+    let mut writes: Vec<Output<'_>> = Vec::new();
     if let Some(path) = &args.json {
-        write_atomic(path, |w| {
-            serde_json::to_writer_pretty(&mut *w, &report)?;
-            writeln!(w)?;
-            Ok(())
-        })?;
+        let report = &report;
+        writes.push((
+            path.as_path(),
+            Box::new(move |w: &mut dyn std::io::Write| {
+                serde_json::to_writer_pretty(&mut *w, report)?;
+                writeln!(w)?;
+                Ok(())
+            }),
+        ));
     }
-    if let Some(path) = &args.plot {
-        let svg = plot::svg(&report)?;
-        write_atomic(path, |w| {
-            w.write_all(svg.as_bytes())?;
-            Ok(())
-        })?;
+    if let (Some(path), Some(Ok(svg))) = (&args.plot, &svg) {
+        writes.push((
+            path.as_path(),
+            Box::new(move |w: &mut dyn std::io::Write| {
+                w.write_all(svg.as_bytes())?;
+                Ok(())
+            }),
+        ));
+    }
+    write_all_atomic(writes)?;
+    if let Some(Err(e)) = svg {
+        return Err(anyhow::Error::from(e).context(match &args.json {
+            Some(j) => format!("plot not written (the report {} was)", j.display()),
+            None => "plot not written".to_string(),
+        }));
     }
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn args(scenes: PathBuf) -> BenchArgs {
+        BenchArgs {
+            quick: true,
+            json: None,
+            plot: None,
+            scenes,
+            only: Vec::new(),
+            no_peer: true,
+            python: None,
+            peer_time_limit: 300.0,
+            truth_cache: None,
+        }
+    }
+
+    /// The error of a run whose scenario directory does not exist: the outputs must be
+    /// refused before it is read, as a bench runs for minutes to an hour before it writes.
+    fn early_error(json: Option<PathBuf>, plot: Option<PathBuf>) -> String {
+        let dir = tempfile::tempdir().unwrap();
+        let a = BenchArgs {
+            json,
+            plot,
+            ..args(dir.path().join("no-scenes"))
+        };
+        format!("{:#}", run(&a).unwrap_err())
+    }
+
+    #[test]
+    fn outputs_that_cannot_be_written_are_refused_before_the_bench_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        // One file for the report and the plot: the plot would replace the report.
+        let same = dir.path().join("out");
+        let err = early_error(Some(same.clone()), Some(same));
+        assert!(err.contains("same file"), "{err}");
+        // A report in a directory that does not exist.
+        let missing = dir.path().join("missing").join("report.json");
+        let err = early_error(Some(missing), None);
+        assert!(
+            err.contains("report.json") && err.contains("missing"),
+            "{err}"
+        );
+        // A plot path that is a directory.
+        let err = early_error(None, Some(dir.path().to_path_buf()));
+        assert!(err.contains("is a directory"), "{err}");
+    }
 }
