@@ -63,6 +63,15 @@ pub fn run(args: &BenchArgs) -> Result<()> {
         .map(PathBuf::as_path)
         .collect();
     check_outputs(&outputs)?;
+    // The peer (`least_squares.py --time-limit`) takes a finite number, 0 or more; told so
+    // only at the first scenario's peer run, after its ground truth and solves.
+    let limit = args.peer_time_limit;
+    if !args.no_peer && (!limit.is_finite() || limit < 0.0) {
+        bail!(
+            "--peer-time-limit {} is not a number of seconds (0 or more)",
+            args.peer_time_limit
+        );
+    }
     let mut scenarios = Scenario::read_dir(&args.scenes)?;
     if !args.only.is_empty() {
         for name in &args.only {
@@ -182,5 +191,20 @@ mod tests {
         // A plot path that is a directory.
         let err = early_error(None, Some(dir.path().to_path_buf()));
         assert!(err.contains("is a directory"), "{err}");
+    }
+
+    #[test]
+    fn a_peer_time_limit_that_is_not_a_number_of_seconds_is_refused_before_the_bench_runs() {
+        let dir = tempfile::tempdir().unwrap();
+        for t in [f64::NAN, -1.0, f64::INFINITY] {
+            let a = BenchArgs {
+                no_peer: false,
+                python: Some(PathBuf::from("/nonexistent/python3")),
+                peer_time_limit: t,
+                ..args(dir.path().join("no-scenes"))
+            };
+            let err = format!("{:#}", run(&a).unwrap_err());
+            assert!(err.contains("--peer-time-limit"), "{t}: {err}");
+        }
     }
 }
