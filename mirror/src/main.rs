@@ -96,6 +96,24 @@ fn run() -> Result<()> {
 #[cfg(test)]
 mod tests {
     use super::cmd::causes;
+    use super::{Cli, Parser};
+
+    #[test]
+    fn a_baud_rate_of_zero_is_refused_by_name() {
+        for sub in [
+            &["simulate", "--scene", "s.json"][..],
+            &["bridge", "--port", "/dev/null"][..],
+        ] {
+            let mut argv = vec!["meshtwin"];
+            argv.extend_from_slice(sub);
+            argv.extend_from_slice(&["--baud", "0"]);
+            let err = Cli::try_parse_from(&argv).unwrap_err().to_string();
+            assert!(err.contains("--baud"), "{sub:?}: {err}");
+            argv.pop();
+            argv.push("9600");
+            assert!(Cli::try_parse_from(&argv).is_ok(), "{sub:?}");
+        }
+    }
 
     #[test]
     fn a_cause_already_printed_is_left_out() {

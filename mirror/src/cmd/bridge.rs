@@ -27,7 +27,7 @@ pub struct BridgeArgs {
     #[arg(long, default_value_t = 30.0)]
     pub reopen_timeout: f64,
     /// Baud rate of the port.
-    #[arg(long, default_value_t = 1_000_000)]
+    #[arg(long, default_value_t = 1_000_000, value_parser = clap::value_parser!(u32).range(1..))]
     pub baud: u32,
     /// The scene the mesh should match: frames list its edges in order. Without it, frames
     /// list the modules in enumeration order.

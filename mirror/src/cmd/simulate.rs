@@ -27,7 +27,7 @@ pub struct SimulateArgs {
     #[arg(long, default_value_t = 0)]
     pub relay: usize,
     /// UART baud rate between modules.
-    #[arg(long, default_value_t = 1_000_000)]
+    #[arg(long, default_value_t = 1_000_000, value_parser = clap::value_parser!(u32).range(1..))]
     pub baud: u32,
     /// Stop after this many seconds (default: run until killed).
     #[arg(long, value_name = "T")]
