@@ -223,7 +223,7 @@ where
             .with_context(|| format!("cannot keep the permissions of {}", path.display()))?;
     }
     let mut out = BufWriter::new(tmp);
-    write(&mut out)?;
+    write(&mut out).with_context(|| format!("cannot write {}", path.display()))?;
     // The buffer's last flush is checked here: dropping it would discard a failed write and
     // rename a truncated file into place.
     let tmp = out
@@ -282,7 +282,7 @@ where
         .open(target)
         .with_context(|| format!("cannot open {} for writing", path.display()))?;
     let mut out = BufWriter::new(file);
-    write(&mut out)?;
+    write(&mut out).with_context(|| format!("cannot write {}", path.display()))?;
     out.into_inner()
         .map_err(|e| e.into_error())
         .with_context(|| format!("cannot write {}", path.display()))?;
@@ -305,6 +305,31 @@ mod tests {
         assert!(err.is_err());
         assert!(!path.exists());
         assert_eq!(fs::read_dir(dir.path()).unwrap().count(), 0);
+    }
+
+    #[test]
+    fn a_write_that_fails_on_the_way_names_the_file() {
+        // What an encoder writing past the buffer meets on a full disk: the error names
+        // the output, not only what was being written.
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("out.json");
+        let err = write_atomic(&path, |_| {
+            Err(std::io::Error::from(std::io::ErrorKind::StorageFull).into())
+        })
+        .unwrap_err();
+        let err = format!("{err:#}");
+        assert!(err.contains("out.json"), "{err}");
+        #[cfg(target_os = "linux")]
+        {
+            let full = Path::new("/dev/full");
+            let err = write_atomic(full, |w| {
+                w.write_all(&[b' '; 64 * 1024])?;
+                Ok(())
+            })
+            .unwrap_err();
+            let err = format!("{err:#}");
+            assert!(err.contains("/dev/full"), "{err}");
+        }
     }
 
     #[test]
