@@ -41,15 +41,21 @@ pub struct Recorder {
     out: BufWriter<File>,
     /// When the file was last synced.
     synced: Instant,
+    /// Whether it is a regular file (a pipe or a device is not synced).
+    regular: bool,
 }
 
 impl Recorder {
     /// Opens `path` for appending (creating it). A torn last line left by an earlier run is
     /// ended with a newline first, so it stays one bad line and does not swallow the next
     /// frame.
+    ///
+    /// A path that is not a regular file (a named pipe, `/dev/stdout`) is written as it is:
+    /// not read first (opening a pipe to read waits for a writer) and not synced.
     pub fn append(path: &Path) -> Result<Self, RecordError> {
-        let ends_torn = match File::open(path) {
-            Ok(mut f) if f.metadata()?.len() > 0 => {
+        let regular = std::fs::metadata(path).map_or(true, |m| m.is_file());
+        let ends_torn = match regular.then(|| File::open(path)) {
+            Some(Ok(mut f)) if f.metadata()?.len() > 0 => {
                 f.seek(SeekFrom::End(-1))?;
                 let mut last = [0u8];
                 f.read_exact(&mut last)?;
@@ -58,6 +64,7 @@ impl Recorder {
             _ => false,
         };
         let file = OpenOptions::new().create(true).append(true).open(path)?;
+        let regular = file.metadata()?.is_file();
         let mut out = BufWriter::new(file);
         if ends_torn {
             out.write_all(b"\n")?;
@@ -66,6 +73,7 @@ impl Recorder {
         Ok(Self {
             out,
             synced: Instant::now(),
+            regular,
         })
     }
 
@@ -87,10 +95,12 @@ impl Recorder {
         Ok(())
     }
 
-    /// Syncs every frame written so far to the disk.
+    /// Syncs every frame written so far to the disk (a pipe or a device: flushes them).
     pub fn sync(&mut self) -> Result<(), RecordError> {
         self.out.flush()?;
-        self.out.get_ref().sync_data()?;
+        if self.regular {
+            self.out.get_ref().sync_data()?;
+        }
         self.synced = Instant::now();
         Ok(())
     }
@@ -291,6 +301,32 @@ mod tests {
         let rec = read_recording(std::fs::read(&path).unwrap().as_slice()).unwrap();
         assert_eq!(rec.frames, vec![frame(0), frame(2)]);
         assert!(rec.torn.is_empty(), "{:?}", rec.torn);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_named_pipe_is_recorded_to_without_being_opened_for_reading() {
+        // Opening a pipe to read it blocks until something writes to it: the recorder would
+        // wait for itself for ever, and the program reading the pipe with it.
+        let dir = tempfile::tempdir().unwrap();
+        let fifo = dir.path().join("rec.pipe");
+        let made = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(made.success());
+        let reader = {
+            let fifo = fifo.clone();
+            std::thread::spawn(move || std::fs::read(fifo).unwrap())
+        };
+        let mut r = Recorder::append(&fifo).unwrap();
+        r.write(&frame(0)).unwrap();
+        // A pipe is not synced (it cannot be: EINVAL), only flushed.
+        r.sync().unwrap();
+        drop(r);
+        let got = reader.join().unwrap();
+        let rec = read_recording(got.as_slice()).unwrap();
+        assert_eq!(rec.frames, vec![frame(0)]);
     }
 
     #[test]
