@@ -10,7 +10,7 @@ use meshtwin_firmware::host::{
 };
 use meshtwin_firmware::packet::{
     ControlStatus, Hops, Lengths, Message, NeighbourTable, Query, Record, RecordData, Targets,
-    sweep_flags,
+    mtype, sweep_flags,
 };
 
 use crate::link::{Link, LinkEvent};
@@ -688,8 +688,9 @@ impl<L: Link> Bridge<L> {
     }
 
     /// Sends target band extensions to the actuated module `id` (along its route in the map)
-    /// and waits for its answer: `Ok(Ok(()))` when it acknowledged, `Ok(Err(why))` when it
-    /// refused (not actuated, a bad target), timed out or is not in the map.
+    /// and waits for its answer: `Ok(Ok(()))` when it acknowledged the targets (its own ID,
+    /// the set-targets command), `Ok(Err(why))` when it refused (not actuated, a bad target),
+    /// another module answered on its route, it timed out or is not in the map.
     pub fn set_targets(
         &mut self,
         id: u64,
@@ -699,8 +700,18 @@ impl<L: Link> Bridge<L> {
             return Ok(Err(format!("module {id:#018x} is not in the map")));
         };
         Ok(match self.request(&route, Message::SetTargets(targets))? {
-            Some(Message::Ack { id: from, .. }) if from == id => Ok(()),
-            Some(Message::Nack { code, .. }) => Err(format!("module {id:#018x} refused: {code:?}")),
+            Some(Message::Ack { id: from, command })
+                if from == id && command == mtype::SET_TARGETS =>
+            {
+                Ok(())
+            }
+            Some(Message::Nack { id: from, code, .. }) if from == id => {
+                Err(format!("module {id:#018x} refused: {code:?}"))
+            }
+            // The module on the map's route is another one (a cable moved since the map).
+            Some(Message::Nack { id: from, code, .. }) => Err(format!(
+                "module {from:#018x} answered for {id:#018x}, on its route, and refused: {code:?}"
+            )),
             Some(other) => Err(format!("module {id:#018x} answered {other:?}")),
             None => Err(format!("module {id:#018x} did not answer")),
         })
@@ -848,7 +859,108 @@ impl<L: Link> Bridge<L> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use meshtwin_firmware::packet::{BandStatus, Identity, ModuleKind};
+    use meshtwin_firmware::frame::{FrameDecoder, encode_frame};
+    use meshtwin_firmware::packet::{BandStatus, Identity, ModuleKind, NackCode, Packet, Routed};
+
+    const RELAY: u64 = 0x51;
+
+    /// A relay alone on USB that answers identify and list neighbours, and answers a set
+    /// targets command with `answer`.
+    struct ScriptedRelay {
+        decoder: FrameDecoder,
+        out: VecDeque<u8>,
+        answer: Message,
+    }
+
+    impl Link for ScriptedRelay {
+        fn read_timeout(&mut self, buf: &mut [u8], _: Duration) -> std::io::Result<usize> {
+            let n = buf.len().min(self.out.len());
+            for b in &mut buf[..n] {
+                *b = self.out.pop_front().unwrap_or(0);
+            }
+            Ok(n)
+        }
+
+        fn write_all_bytes(&mut self, bytes: &[u8]) -> std::io::Result<()> {
+            for &b in bytes {
+                let Some(Ok(Packet::Routed(r))) = self.decoder.push(b) else {
+                    continue;
+                };
+                let message = match r.message {
+                    Message::Identify => Message::Reply(Record {
+                        id: RELAY,
+                        data: RecordData::Identity(Identity {
+                            kind: ModuleKind::Actuated,
+                            firmware: [0, 2],
+                            bands: 0x0F,
+                            uptime_ms: 1,
+                        }),
+                    }),
+                    Message::ListNeighbours => Message::Reply(Record {
+                        id: RELAY,
+                        data: RecordData::Neighbours(NeighbourTable::default()),
+                    }),
+                    Message::SetTargets(_) => self.answer,
+                    _ => continue,
+                };
+                let reply = Packet::Routed(Routed {
+                    tag: r.tag,
+                    hop: 0,
+                    route: Hops::new(),
+                    ret: Hops::new(),
+                    message,
+                });
+                self.out.extend(encode_frame(&reply).iter());
+            }
+            Ok(())
+        }
+    }
+
+    fn set_targets_answered(answer: Message) -> Result<(), String> {
+        let link = ScriptedRelay {
+            decoder: FrameDecoder::new(),
+            out: VecDeque::new(),
+            answer,
+        };
+        let config = BridgeConfig {
+            check_interval_us: None,
+            first_sweep: Some(1),
+            ..BridgeConfig::default()
+        };
+        let mut bridge = Bridge::connect(link, config).unwrap();
+        let targets = Targets {
+            mask: 0x0F,
+            extension: [1_000; 4],
+            timeout_ms: 1_000,
+        };
+        bridge.set_targets(RELAY, targets).unwrap()
+    }
+
+    #[test]
+    fn set_targets_takes_only_the_module_s_own_answer_to_set_targets() {
+        let ack = |id, command| Message::Ack { id, command };
+        assert_eq!(set_targets_answered(ack(RELAY, mtype::SET_TARGETS)), Ok(()));
+        // An acknowledgement of another command is no acknowledgement of the targets.
+        let err = set_targets_answered(ack(RELAY, mtype::STOP)).unwrap_err();
+        assert!(err.contains("answered"), "{err}");
+        // A refusal from another module than the one asked (a cable moved since the map)
+        // names that module, not the one asked.
+        let nack = |id| Message::Nack {
+            id,
+            command: mtype::SET_TARGETS,
+            code: NackCode::NotActuated,
+        };
+        let err = set_targets_answered(nack(RELAY)).unwrap_err();
+        assert!(
+            err.contains("refused") && err.contains("0x0000000000000051"),
+            "{err}"
+        );
+        let err = set_targets_answered(nack(0x77)).unwrap_err();
+        assert!(
+            err.contains("0x0000000000000077") && err.contains("answered for"),
+            "{err}"
+        );
+    }
 
     fn lengths(length: u16) -> RecordData {
         RecordData::Lengths(Lengths {
