@@ -15,6 +15,10 @@ pub enum RecordError {
     /// Reading or writing the file failed.
     #[error("recording: {0}")]
     Io(#[from] std::io::Error),
+    /// A frame [`Recorder::write`] refused, as the reader would refuse its line (a time or
+    /// reading that is not finite); nothing of it was written.
+    #[error("recording: frame not written: {0}")]
+    Frame(#[from] meshtwin::Error),
     /// A line other than a torn last one is not a frame.
     #[error("recording line {line}: {message}")]
     BadLine {
@@ -37,15 +41,21 @@ pub struct Recorder {
     out: BufWriter<File>,
     /// When the file was last synced.
     synced: Instant,
+    /// Whether it is a regular file (a pipe or a device is not synced).
+    regular: bool,
 }
 
 impl Recorder {
     /// Opens `path` for appending (creating it). A torn last line left by an earlier run is
     /// ended with a newline first, so it stays one bad line and does not swallow the next
     /// frame.
+    ///
+    /// A path that is not a regular file (a named pipe, `/dev/stdout`) is written as it is:
+    /// not read first (opening a pipe to read waits for a writer) and not synced.
     pub fn append(path: &Path) -> Result<Self, RecordError> {
-        let ends_torn = match File::open(path) {
-            Ok(mut f) if f.metadata()?.len() > 0 => {
+        let regular = std::fs::metadata(path).map_or(true, |m| m.is_file());
+        let ends_torn = match regular.then(|| File::open(path)) {
+            Some(Ok(mut f)) if f.metadata()?.len() > 0 => {
                 f.seek(SeekFrom::End(-1))?;
                 let mut last = [0u8];
                 f.read_exact(&mut last)?;
@@ -54,6 +64,7 @@ impl Recorder {
             _ => false,
         };
         let file = OpenOptions::new().create(true).append(true).open(path)?;
+        let regular = file.metadata()?.is_file();
         let mut out = BufWriter::new(file);
         if ends_torn {
             out.write_all(b"\n")?;
@@ -62,14 +73,21 @@ impl Recorder {
         Ok(Self {
             out,
             synced: Instant::now(),
+            regular,
         })
     }
 
     /// Writes one frame as a line and flushes it; syncs the file to the disk when the last
-    /// sync is [`SYNC_EVERY`] old.
+    /// sync is [`SYNC_EVERY`] old. A frame [`read_recording`] would refuse (a time or reading
+    /// that is not finite, which JSON can only write as `null`) is refused with
+    /// [`RecordError::Frame`] and nothing of it is written: a complete line the reader
+    /// refuses would make the whole recording unreadable.
     pub fn write(&mut self, frame: &Frame) -> Result<(), RecordError> {
-        serde_json::to_writer(&mut self.out, frame).map_err(std::io::Error::other)?;
-        self.out.write_all(b"\n")?;
+        // The whole line is made before any of it is written.
+        let mut line = Vec::new();
+        frame.write(&mut line)?;
+        line.push(b'\n');
+        self.out.write_all(&line)?;
         self.out.flush()?;
         if self.synced.elapsed() >= SYNC_EVERY {
             self.sync()?;
@@ -77,10 +95,12 @@ impl Recorder {
         Ok(())
     }
 
-    /// Syncs every frame written so far to the disk.
+    /// Syncs every frame written so far to the disk (a pipe or a device: flushes them).
     pub fn sync(&mut self) -> Result<(), RecordError> {
         self.out.flush()?;
-        self.out.get_ref().sync_data()?;
+        if self.regular {
+            self.out.get_ref().sync_data()?;
+        }
         self.synced = Instant::now();
         Ok(())
     }
@@ -253,6 +273,60 @@ mod tests {
         drop(r);
         let rec = read_recording(std::fs::read(&path).unwrap().as_slice()).unwrap();
         assert_eq!(rec.frames, vec![frame(0), frame(1)]);
+    }
+
+    #[test]
+    fn a_frame_that_is_not_finite_is_refused_and_the_recording_stays_readable() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("rec.jsonl");
+        let mut r = Recorder::append(&path).unwrap();
+        r.write(&frame(0)).unwrap();
+        // JSON has no NaN: written as it is, `null` would make a complete line the reader
+        // refuses, and no frame of the recording could be replayed.
+        let mut bad = frame(1);
+        bad.t = f64::NAN;
+        let err = r.write(&bad).unwrap_err().to_string();
+        assert!(err.contains("not finite"), "{err}");
+        let mut bad = frame(1);
+        bad.edges[0] = Some(Reading::Length {
+            length: f64::INFINITY,
+        });
+        let err = r.write(&bad).unwrap_err().to_string();
+        assert!(
+            err.contains("edge 0") && err.contains("not finite"),
+            "{err}"
+        );
+        r.write(&frame(2)).unwrap();
+        drop(r);
+        let rec = read_recording(std::fs::read(&path).unwrap().as_slice()).unwrap();
+        assert_eq!(rec.frames, vec![frame(0), frame(2)]);
+        assert!(rec.torn.is_empty(), "{:?}", rec.torn);
+    }
+
+    #[cfg(unix)]
+    #[test]
+    fn a_named_pipe_is_recorded_to_without_being_opened_for_reading() {
+        // Opening a pipe to read it blocks until something writes to it: the recorder would
+        // wait for itself for ever, and the program reading the pipe with it.
+        let dir = tempfile::tempdir().unwrap();
+        let fifo = dir.path().join("rec.pipe");
+        let made = std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap();
+        assert!(made.success());
+        let reader = {
+            let fifo = fifo.clone();
+            std::thread::spawn(move || std::fs::read(fifo).unwrap())
+        };
+        let mut r = Recorder::append(&fifo).unwrap();
+        r.write(&frame(0)).unwrap();
+        // A pipe is not synced (it cannot be: EINVAL), only flushed.
+        r.sync().unwrap();
+        drop(r);
+        let got = reader.join().unwrap();
+        let rec = read_recording(got.as_slice()).unwrap();
+        assert_eq!(rec.frames, vec![frame(0)]);
     }
 
     #[test]

@@ -27,7 +27,7 @@ pub struct BridgeArgs {
     #[arg(long, default_value_t = 30.0)]
     pub reopen_timeout: f64,
     /// Baud rate of the port.
-    #[arg(long, default_value_t = 1_000_000)]
+    #[arg(long, default_value_t = 1_000_000, value_parser = clap::value_parser!(u32).range(1..))]
     pub baud: u32,
     /// The scene the mesh should match: frames list its edges in order. Without it, frames
     /// list the modules in enumeration order.
@@ -241,8 +241,9 @@ pub fn run(args: &BridgeArgs) -> Result<()> {
             .next_frame_oriented(&order, &reversed, sensors)
             .with_context(|| format!("reading frames from {}", args.port))?;
         count += 1;
-        if let Some(r) = recorder.as_mut() {
-            r.write(&f.frame)?;
+        if let (Some(r), Some(p)) = (recorder.as_mut(), &args.record) {
+            r.write(&f.frame)
+                .with_context(|| format!("recording {}", p.display()))?;
         }
         for n in bridge.take_notices() {
             eprintln!("warning: {n}");
