@@ -31,6 +31,9 @@ enum Command {
     Simulate(cmd::simulate::SimulateArgs),
     /// Read frames from a relay over a serial port; show status, record losslessly.
     Bridge(cmd::bridge::BridgeArgs),
+    /// Write the scene a mesh's cabling gives (its topology, anchors, a start geometry laid
+    /// out from one sweep's lengths) and its module IDs, read from the relay.
+    Discover(cmd::discover::DiscoverArgs),
     /// Play a recording back.
     Replay(cmd::replay::ReplayArgs),
     /// Solve for the band extensions that put the mesh on a target shape (OBJ, STL, PLY, GLB).
@@ -79,6 +82,7 @@ fn run() -> Result<()> {
         Command::Measure(args) => cmd::measure::run(args),
         Command::Simulate(args) => cmd::simulate::run(args),
         Command::Bridge(args) => cmd::bridge::run(args),
+        Command::Discover(args) => cmd::discover::run(args),
         Command::Replay(args) => cmd::replay::run(args),
         Command::Inverse(args) => cmd::inverse::run(args),
         Command::Export(args) => cmd::export::run(args),
@@ -103,6 +107,15 @@ mod tests {
         for sub in [
             &["simulate", "--scene", "s.json"][..],
             &["bridge", "--port", "/dev/null"][..],
+            &[
+                "discover",
+                "--port",
+                "/dev/null",
+                "--scene",
+                "s",
+                "--ids",
+                "i",
+            ][..],
         ] {
             let mut argv = vec!["meshtwin"];
             argv.extend_from_slice(sub);

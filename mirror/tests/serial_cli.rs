@@ -208,3 +208,93 @@ fn bridge_detects_and_rides_out_faults_injected_by_simulate() {
         .count();
     assert!(complete > 0, "no complete frame among the last 20");
 }
+
+#[test]
+fn discover_writes_the_simulated_walls_scene_and_the_bridge_reads_frames_for_it() {
+    let scene_path =
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/scenes/wall.scene.json");
+    let scene = meshtwin::Scene::read(std::fs::File::open(&scene_path).unwrap()).unwrap();
+    let mut sim = meshtwin()
+        .args(["simulate", "--seconds", "120", "--scene"])
+        .arg(&scene_path)
+        .stdout(Stdio::piped())
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let mut first = String::new();
+    BufReader::new(sim.stdout.take().unwrap())
+        .read_line(&mut first)
+        .unwrap();
+    let port = first.trim().to_string();
+    // The anchors as a person names them: a module's ID and the end at the anchor (the
+    // simulated module of edge e has ID module_id(e), installed along its edge).
+    let edges = scene.topology().edges();
+    let mut anchor_args = Vec::new();
+    for &v in &scene.anchors {
+        if let Some(&e) = scene.topology().vertex_edges(v).first() {
+            let end = if edges[e].vertices[0] == v { "a" } else { "b" };
+            anchor_args.push("--anchor".to_string());
+            anchor_args.push(format!(
+                "{:#x}:{end}",
+                meshtwin_meshsim::topology::module_id(e)
+            ));
+        }
+    }
+    let dir = tempfile::tempdir().unwrap();
+    let found = dir.path().join("found.scene.json");
+    let ids = dir.path().join("found.ids.json");
+    let out = meshtwin()
+        .args(["discover", "--port", &port])
+        .args(&anchor_args)
+        .arg("--scene")
+        .arg(&found)
+        .arg("--ids")
+        .arg(&ids)
+        .output()
+        .unwrap();
+    let status = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{status}");
+    let said = String::from_utf8_lossy(&out.stdout);
+    assert!(
+        said.contains("discovered 54 modules, 42 vertices, 30 faces, 18 anchors"),
+        "{said}\n{status}"
+    );
+    // The bridge reads frames for the discovered scene by its IDs, with no mismatch.
+    let record = dir.path().join("found.frames");
+    let out = meshtwin()
+        .args(["bridge", "--port", &port, "--frames", "3", "--scene"])
+        .arg(&found)
+        .arg("--ids")
+        .arg(&ids)
+        .arg("--record")
+        .arg(&record)
+        .output()
+        .unwrap();
+    let _ = sim.kill();
+    let _ = sim.wait();
+    let status = String::from_utf8_lossy(&out.stderr);
+    assert!(out.status.success(), "{status}");
+    assert!(!status.contains("mismatch"), "{status}");
+    // The simulated modules all read one length, so the discovered layout is the flat form
+    // those readings give: a frame reconstructs on it, converged, and stays there.
+    let lines = replay_lines(&record);
+    let frame = meshtwin::Frame::read(lines[2].as_bytes()).unwrap();
+    assert!(frame.edges.iter().all(|e| e.is_some()), "{frame:?}");
+    let found_scene = meshtwin::Scene::read(std::fs::File::open(&found).unwrap()).unwrap();
+    let found_ids: Vec<u64> = serde_json::from_slice(&std::fs::read(&ids).unwrap()).unwrap();
+    assert_eq!(found_ids.len(), 54);
+    let g = meshtwin::reconstruct(&found_scene, &frame, &meshtwin::Options::default()).unwrap();
+    assert!(g.converged);
+    let moved = g
+        .vertices
+        .iter()
+        .zip(&found_scene.vertices)
+        .map(|(p, q)| {
+            ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+        })
+        .fold(0.0, f64::max);
+    assert!(
+        moved < 0.01,
+        "the reconstruction left the layout by {moved} m"
+    );
+}

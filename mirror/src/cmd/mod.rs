@@ -7,6 +7,7 @@ pub mod bench_mirror;
 pub mod bridge;
 #[cfg(feature = "zenoh")]
 pub mod demo;
+pub mod discover;
 pub mod export;
 pub mod generate;
 pub mod inverse;
