@@ -432,3 +432,89 @@ fn discovery_refuses_what_makes_no_scene() {
         "{e}"
     );
 }
+
+/// A small deterministic generator (xorshift), so that the test needs no crate of its own.
+struct Noise(u64);
+impl Noise {
+    fn next(&mut self) -> u64 {
+        self.0 ^= self.0 << 13;
+        self.0 ^= self.0 >> 7;
+        self.0 ^= self.0 << 17;
+        self.0
+    }
+    fn below(&mut self, n: u64) -> u64 {
+        self.next() % n
+    }
+}
+
+#[test]
+fn any_neighbour_tables_give_a_scene_or_an_error_never_a_panic() {
+    use meshtwin_firmware::packet::Neighbour;
+    let base = Grid::new(4, 5, 0.3, Sides::ALL).build().unwrap();
+    let (t, _, options) = mesh_and_options(&base);
+    let clean = map_of_mesh(&t);
+    let ids: Vec<u64> = clean.modules.keys().copied().collect();
+    let mut noise = Noise(0x9E37_79B9_7F4A_7C15);
+    let (mut scenes, mut errors) = (0, 0);
+    for round in 0..300 {
+        let mut map = clean.clone();
+        // A few plugs moved, tables cleared, cables to strangers or to ports beyond the four.
+        for _ in 0..1 + noise.below(6) {
+            let id = ids[noise.below(ids.len() as u64) as usize];
+            let port = noise.below(4) as usize;
+            let far = ids[noise.below(ids.len() as u64) as usize];
+            let far_port = noise.below(4) as u8;
+            let cable = match noise.below(5) {
+                0 => None,
+                1 => Some(Neighbour {
+                    id: noise.next(),
+                    port: noise.below(4) as u8,
+                }),
+                2 => Some(Neighbour {
+                    id: far,
+                    port: 4 + noise.below(250) as u8,
+                }),
+                3 => Some(Neighbour {
+                    id: far,
+                    port: far_port,
+                }),
+                _ => {
+                    // Both ends agree: a cable moved, as a person would move it.
+                    let back = Neighbour {
+                        id,
+                        port: port as u8,
+                    };
+                    map.modules.get_mut(&far).unwrap().neighbours.ports[far_port as usize] =
+                        Some(back);
+                    Some(Neighbour {
+                        id: far,
+                        port: far_port,
+                    })
+                }
+            };
+            map.modules.get_mut(&id).unwrap().neighbours.ports[port] = cable;
+        }
+        if round % 7 == 0 {
+            let id = ids[noise.below(ids.len() as u64) as usize];
+            map.modules.get_mut(&id).unwrap().neighbours.ports = [None; 4];
+        }
+        match discover(&map, &options) {
+            Ok(found) => {
+                scenes += 1;
+                assert_eq!(found.ids.len(), found.scene.edge_count());
+                assert!(found.scene.vertices.iter().flatten().all(|c| c.is_finite()));
+                assert!(found.layout.length_rms.is_finite());
+            }
+            Err(e) => {
+                errors += 1;
+                assert!(!e.to_string().is_empty());
+            }
+        }
+    }
+    // Both outcomes occur: the test says something of what is accepted.
+    eprintln!("{scenes} scenes, {errors} errors");
+    assert!(
+        scenes > 50 && errors > 5,
+        "{scenes} scenes, {errors} errors"
+    );
+}
