@@ -1496,9 +1496,18 @@ struct OutOfRange {
     bands: Vec<(usize, &'static str, &'static str, f64)>,
 }
 
-/// How far a reading may lie outside the module's range before it is flagged, metres: the
-/// arithmetic of a reading at the range's end (`(max - min) / 2` is 0.17000000000000004).
-const RANGE_SLACK: f64 = 1e-9;
+/// How far a band extension may lie outside the module's travel before it is flagged, metres:
+/// half a ladder cell. The ladder reads the centre of the 2 mm cell a band is in, so a band at
+/// its hard stop, extended the whole travel, is in the cell that starts there and reads half a
+/// cell past it (the firmware's `cell_centre_um`; the rod truth's ladder reads 0.171 m for
+/// 0.170 m): an honest reading, not one no T-Module gives. Anything farther is no cell centre
+/// of a band within its travel.
+const BAND_SLACK: f64 = 0.5 * LADDER_RESOLUTION + 1e-9;
+
+/// How far a length may lie outside the module's range before it is flagged, metres: a
+/// member's length is its rigid parts and its two spans, each the mean of two band readings,
+/// so each span may read [`BAND_SLACK`] past its bound.
+const LENGTH_SLACK: f64 = 2.0 * BAND_SLACK;
 
 /// How many members a range warning names before it counts the rest.
 const NAMED_MEMBERS: usize = 3;
@@ -1507,11 +1516,11 @@ impl OutOfRange {
     /// Notes what of edge `e`'s reading `r` (sensed as `s`) lies outside the module's range.
     fn check(&mut self, e: usize, r: &Reading, s: &Sensed, p: &ModuleParams) {
         let len = s.length(p);
-        if len < p.min_length - RANGE_SLACK || len > p.max_length + RANGE_SLACK {
+        if len < p.min_length - LENGTH_SLACK || len > p.max_length + LENGTH_SLACK {
             self.lengths.push((e, len));
         }
         for (band, side, x) in r.band_extensions() {
-            if x < -RANGE_SLACK || x > p.travel() + RANGE_SLACK {
+            if x < -BAND_SLACK || x > p.travel() + BAND_SLACK {
                 self.bands.push((e, band, side, x));
             }
         }

@@ -574,6 +574,60 @@ fn readings_beyond_the_modules_travel_are_solved_and_flagged_in_a_few_lines() {
 }
 
 #[test]
+fn readings_at_the_travel_as_the_ladder_decodes_them_are_not_flagged() {
+    // A band at its hard stop, extended the whole travel, lies in the 2 mm ladder cell that
+    // starts there and reads as that cell's centre, half a cell past the travel (the
+    // firmware's `cell_centre_um`, the rod truth's ladder): an honest reading, not one "no
+    // T-Module reads". Two such spans make a length a whole cell past `max_length`.
+    let scene = wall();
+    let p = scene.module.clone();
+    let half_cell = 0.5 * meshtwin::sensing::LADDER_RESOLUTION;
+    let mut frame = bulged_wall(&scene, 1.0);
+    for e in 0..3 {
+        frame.edges[e] = Some(Reading::Bands {
+            outer: [p.travel() + half_cell; 2],
+            inner: Some([p.travel() + half_cell; 2]),
+        });
+    }
+    // And at the other end, as far below zero.
+    frame.edges[3] = Some(Reading::Bands {
+        outer: [-half_cell; 2],
+        inner: Some([-half_cell; 2]),
+    });
+    let g = reconstruct(&scene, &frame, &Options::default()).unwrap();
+    assert!(
+        !g.warnings
+            .iter()
+            .any(|w| w.contains("travel") || w.contains("outside the module range")),
+        "{:?}",
+        g.warnings
+    );
+    // A cell farther, no ladder reads it: still flagged, both the bands and the length.
+    for e in 0..3 {
+        frame.edges[e] = Some(Reading::Bands {
+            outer: [p.travel() + 3.0 * half_cell; 2],
+            inner: Some([p.travel() + 3.0 * half_cell; 2]),
+        });
+    }
+    let g = reconstruct(&scene, &frame, &Options::default()).unwrap();
+    assert!(
+        g.warnings
+            .iter()
+            .any(|w| w
+                .starts_with("12 band extensions of 3 modules lie outside the module's travel")),
+        "{:?}",
+        g.warnings
+    );
+    assert!(
+        g.warnings
+            .iter()
+            .any(|w| w.starts_with("3 of 54 modules read a length outside the module range")),
+        "{:?}",
+        g.warnings
+    );
+}
+
+#[test]
 fn a_geometry_reconstructed_from_a_long_length_reading_can_be_measured() {
     // A length a frame holds reconstructs to a member whose readings a frame holds: before,
     // a frame held lengths up to twice max_length, whose geometry measure then refused.
