@@ -402,6 +402,30 @@ fn main() {
         };
         let frame = &gt.state.quantised;
         let cold = Reconstructor::new(probe.scene.clone()).solve(frame, &Options::default());
+        if std::env::var("RESIDUALS").is_ok_and(|v| v == "1") {
+            let terms = |g: &meshtwin::Geometry| {
+                g.residuals
+                    .terms
+                    .iter()
+                    .map(|(k, t)| {
+                        format!("{k} rms {:.2e} max {:.2e} E {:.2e}", t.rms, t.max, t.energy)
+                    })
+                    .collect::<Vec<_>>()
+                    .join("; ")
+            };
+            if let Ok(g) = &cold {
+                println!("  cold: {}", terms(g));
+            }
+            if let Some(start) = meshtwin_bench::run::truth_start(&sc, &gt.state) {
+                let mut r = Reconstructor::new(probe.scene.clone());
+                if r.warm_start_from(&start, meshtwin::Variant::Full).is_ok()
+                    && let Ok(g) = r.solve(frame, &Options::default())
+                {
+                    let (rms, _) = vertex_error(&sc, &g.vertices, &gt.state.vertices);
+                    println!("  from the truth ({:.1} mm): {}", rms * 1e3, terms(&g));
+                }
+            }
+        }
         let (cell, warnings) = match &cold {
             Ok(g) => {
                 let (rms, max) = vertex_error(&sc, &g.vertices, &gt.state.vertices);

@@ -287,6 +287,24 @@ fn main() {
         let truth: Vec<[f64; 3]> = sol.vertices.iter().map(|v| v.centre).collect();
         let tv: Vec<f64> = truth.iter().map(|p| (p[2] - f(p[0], p[1])).abs()).collect();
         let (tp_rms, tp_max) = apart(&truth, &inv.geometry.vertices);
+        let nearest = |p: &[f64; 3]| {
+            samples
+                .positions
+                .iter()
+                .map(|q| {
+                    ((p[0] - q[0]).powi(2) + (p[1] - q[1]).powi(2) + (p[2] - q[2]).powi(2)).sqrt()
+                })
+                .fold(f64::INFINITY, f64::min)
+        };
+        let built: Vec<f64> = truth.iter().map(nearest).collect();
+        let rms_of = |d: &[f64]| (d.iter().map(|x| x * x).sum::<f64>() / d.len() as f64).sqrt();
+        println!(
+            "built (the truth) against the target: vertices' distance to the nearest 2 cm sample RMS {:.2} mm max {:.2} mm; the report's vertices RMS {:.2} mm max {:.2} mm",
+            rms_of(&built) * 1e3,
+            built.iter().copied().fold(0.0, f64::max) * 1e3,
+            rms_of(&r.vertices) * 1e3,
+            report_vmax * 1e3
+        );
         println!(
             "truth: converged {} ({:.1e} N); vertical distance to target RMS {:.2} mm max {:.2} mm; from the prediction RMS {:.2} mm max {:.2} mm",
             sol.converged,
