@@ -521,6 +521,51 @@ fn the_warnings_speak_of_the_geometry_returned() {
 }
 
 #[test]
+fn a_prediction_that_misses_its_own_lengths_says_so_in_the_report() {
+    // A 5 x 5 grid framed on all sides whose vertices are 18 cm apart: every module would have
+    // to be shorter than its 22 cm, so the frame sets them at the bound and the prediction is
+    // the model's compromise, its lengths centimetres unmet (at 20 cm the rod truth of such a
+    // frame stays within 2 mm of the flat target while the prediction moves centimetres:
+    // `bench/examples/new_targets.rs`, "squeezed-flat"). The report speaks of the prediction:
+    // it says so, as the geometry does, rather than only how far that compromise lies from the
+    // target.
+    let g = Grid::new(5, 5, 0.3, Sides::ALL).build().unwrap();
+    let vertices = g.vertices.iter().map(|p| [p[0] * 0.6, p[1] * 0.6, 0.0]);
+    let scene = Scene::new(
+        vertices.collect(),
+        Some(&g.topology().edge_vertices()),
+        g.topology().faces(),
+        g.anchors.clone(),
+        g.sensors,
+        g.module.clone(),
+    )
+    .unwrap();
+    let flat = |_: f64, _: f64| 0.0;
+    let target = height_field(&flat, [-0.2, 0.8], [-0.2, 0.8], 0.02);
+    let inv = inverse(&scene, &target, &InverseOptions::default()).unwrap();
+    assert_in_range(&scene, &inv);
+    assert!(!inv.report.reached);
+    assert!(
+        inv.report.at_limits.iter().any(|h| h.limit == "min_length"),
+        "{:?}",
+        inv.report.at_limits
+    );
+    let unmet = |w: &String| w.starts_with("lengths are not all met");
+    assert!(
+        inv.geometry.warnings.iter().any(unmet),
+        "the case needs a prediction that misses its lengths: {:?}",
+        inv.geometry.warnings
+    );
+    assert!(
+        inv.report.warnings.iter().any(|w| w
+            .strip_prefix("the prediction: ")
+            .is_some_and(|w| unmet(&w.to_string()))),
+        "{:?}",
+        inv.report.warnings
+    );
+}
+
+#[test]
 fn a_target_in_other_units_or_off_the_frame_is_warned_of() {
     let scene = wall();
     let f = wall_bulge(0.1);

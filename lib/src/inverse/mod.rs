@@ -381,6 +381,16 @@ pub fn inverse(scene: &Scene, target: &TargetMesh, options: &InverseOptions) -> 
         &geometry,
         options.anchor_tolerance,
     ));
+    // A prediction that does not meet its own frame's lengths (a compromise between lengths
+    // no shape through the anchors meets) is said to be one: its distance from the target is
+    // that of a shape the modules do not take.
+    warnings.extend(
+        geometry
+            .warnings
+            .iter()
+            .filter(|w| w.starts_with("lengths are not all met"))
+            .map(|w| format!("the prediction: {w}")),
+    );
     // A prediction no built mesh can take (the model has no contact) is said to be one.
     warnings.extend(
         crate::overlap::overlaps_with_members(
