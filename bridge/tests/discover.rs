@@ -13,22 +13,10 @@ use meshtwin_bridge::{
     DiscoverError, DiscoverNote, DiscoverOptions, End, check_cabling_with_ids, discover,
     map_of_mesh, mesh_of_scene,
 };
-use meshtwin_meshsim::topology::{PortLink, Topology};
+mod support;
+use support::reverse;
 
-/// Module `i` installed the other way round: its port p is cabled where port p ^ 2 was.
-fn reverse(t: &mut Topology, i: usize) {
-    let old = t.modules[i].ports;
-    for p in 0..4 {
-        t.modules[i].ports[p] = old[p ^ 2];
-        if let Some(l) = old[p ^ 2] {
-            t.modules[l.module].ports[l.port as usize] = Some(PortLink {
-                module: i,
-                port: p as u8,
-            });
-        }
-    }
-    t.validate().unwrap();
-}
+use meshtwin_meshsim::topology::{PortLink, Topology};
 
 /// The scene's mesh with every third module reversed, and the options a person would give:
 /// the anchors as module ends, and the members' lengths from the scene's start geometry.

@@ -9,6 +9,9 @@ use meshtwin_bridge::{
     MatchOptions, Mismatch, check_cabling_with_ids, map_of_mesh, match_topology, mesh_of_scene,
 };
 use meshtwin_firmware::packet::ModuleKind;
+mod support;
+use support::reverse;
+
 use meshtwin_meshsim::topology::{ModuleSpec, PortLink, Topology};
 
 /// New IDs, as a mesh of fresh modules would have (no ID map knows them).
@@ -20,21 +23,6 @@ fn relabel(t: &mut Topology, seed: u64) {
         x ^= x << 17;
         m.id = x;
     }
-}
-
-/// Module `i` installed the other way round: its port p is cabled where port p ^ 2 was.
-fn reverse(t: &mut Topology, i: usize) {
-    let old = t.modules[i].ports;
-    for p in 0..4 {
-        t.modules[i].ports[p] = old[p ^ 2];
-        if let Some(l) = old[p ^ 2] {
-            t.modules[l.module].ports[l.port as usize] = Some(PortLink {
-                module: i,
-                port: p as u8,
-            });
-        }
-    }
-    t.validate().unwrap();
 }
 
 /// The scene's mesh with new IDs and every third module reversed; returns the expected

@@ -494,13 +494,14 @@ fn fit_scale(x: &mut [[f64; 3]], part: &[usize], pairs: &[Pair]) -> f64 {
     mean_d
 }
 
-/// Whether a flat layout (in the `xy` plane) of one part has faces turned both ways.
-fn folded(x: &[[f64; 3]], part: &[usize], topology: &Topology) -> bool {
+/// Twice the signed area, seen from `+z`, of each face of one part (positive when its loop
+/// runs counter-clockwise).
+fn signed_areas(x: &[[f64; 3]], part: &[usize], topology: &Topology) -> Vec<f64> {
     let mut in_part = vec![false; x.len()];
     for &v in part {
         in_part[v] = true;
     }
-    let areas: Vec<f64> = topology
+    topology
         .faces()
         .iter()
         .filter(|f| in_part[f[0]])
@@ -512,7 +513,12 @@ fn folded(x: &[[f64; 3]], part: &[usize], topology: &Topology) -> bool {
                 })
                 .sum::<f64>()
         })
-        .collect();
+        .collect()
+}
+
+/// Whether a flat layout (in the `xy` plane) of one part has faces turned both ways.
+fn folded(x: &[[f64; 3]], part: &[usize], topology: &Topology) -> bool {
+    let areas = signed_areas(x, part, topology);
     let largest = areas.iter().fold(0.0_f64, |m, a| m.max(a.abs()));
     let tiny = 1e-6 * largest;
     areas.iter().any(|&a| a > tiny) && areas.iter().any(|&a| a < -tiny)
@@ -657,24 +663,7 @@ fn orient(x: &mut [[f64; 3]], part: &[usize], topology: &Topology) -> bool {
     if flat {
         // Counter-clockwise from +z: the faces' signed areas, summed, are positive; else a
         // half turn about x (a rotation, so the faces keep their handedness in space).
-        let mut in_part = vec![false; x.len()];
-        for &v in part {
-            in_part[v] = true;
-        }
-        let area: f64 = topology
-            .faces()
-            .iter()
-            .filter(|f| in_part[f[0]])
-            .map(|f| {
-                (0..4)
-                    .map(|k| {
-                        let (a, b) = (x[f[k]], x[f[(k + 1) % 4]]);
-                        a[0] * b[1] - a[1] * b[0]
-                    })
-                    .sum::<f64>()
-            })
-            .sum();
-        if area < 0.0 {
+        if signed_areas(x, part, topology).iter().sum::<f64>() < 0.0 {
             for &v in part {
                 x[v][1] = -x[v][1];
                 x[v][2] = -x[v][2];

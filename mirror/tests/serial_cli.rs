@@ -26,12 +26,11 @@ fn replay_lines(record: &Path) -> Vec<String> {
         .collect()
 }
 
-#[test]
-fn bridge_reads_the_simulated_wall_through_its_pseudo_terminal() {
-    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/scenes/wall.scene.json");
+/// `meshtwin simulate` of a scene for two minutes, and the pseudo-terminal it prints first.
+fn simulate(scene: &Path) -> (std::process::Child, String) {
     let mut sim = meshtwin()
         .args(["simulate", "--seconds", "120", "--scene"])
-        .arg(&scene)
+        .arg(scene)
         .stdout(Stdio::piped())
         .stderr(Stdio::null())
         .spawn()
@@ -45,6 +44,13 @@ fn bridge_reads_the_simulated_wall_through_its_pseudo_terminal() {
         port.starts_with("/dev/"),
         "first line is not a device path: {first:?}"
     );
+    (sim, port)
+}
+
+#[test]
+fn bridge_reads_the_simulated_wall_through_its_pseudo_terminal() {
+    let scene = Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/scenes/wall.scene.json");
+    let (mut sim, port) = simulate(&scene);
 
     let dir = tempfile::tempdir().unwrap();
     let record = dir.path().join("wall.frames");
@@ -214,18 +220,7 @@ fn discover_writes_the_simulated_walls_scene_and_the_bridge_reads_frames_for_it(
     let scene_path =
         Path::new(env!("CARGO_MANIFEST_DIR")).join("../examples/scenes/wall.scene.json");
     let scene = meshtwin::Scene::read(std::fs::File::open(&scene_path).unwrap()).unwrap();
-    let mut sim = meshtwin()
-        .args(["simulate", "--seconds", "120", "--scene"])
-        .arg(&scene_path)
-        .stdout(Stdio::piped())
-        .stderr(Stdio::null())
-        .spawn()
-        .unwrap();
-    let mut first = String::new();
-    BufReader::new(sim.stdout.take().unwrap())
-        .read_line(&mut first)
-        .unwrap();
-    let port = first.trim().to_string();
+    let (mut sim, port) = simulate(&scene_path);
     // The anchors as a person names them: a module's ID and the end at the anchor (the
     // simulated module of edge e has ID module_id(e), installed along its edge).
     let edges = scene.topology().edges();
