@@ -14,16 +14,14 @@
 //! `Options::softest_mode`, how far the readings leave its softest motion undetermined.
 //! Nothing is asserted: it measures. The truths are not cached.
 
-use std::time::Instant;
-
 use meshtwin::generate::{Grid, Sides};
 use meshtwin::module::ModuleParams;
 use meshtwin::scene::Sensors;
 use meshtwin::{Options, Reconstructor, Scene};
 use meshtwin_bench::Scenario;
 use meshtwin_bench::run::{baselines, vertex_error};
-use meshtwin_bench::truth::{GroundTruth, TruthState, frame_of, model_joints, truth_scene};
-use meshtwin_truth::{LadderNoise, PhysicsOptions, TruthSim, read_sensors, settings_for_shape};
+use meshtwin_bench::truth::{GroundTruth, simulate_settings, truth_scene};
+use meshtwin_truth::{PhysicsOptions, settings_for_shape};
 
 /// A sculpted target: the vertex positions of a scene at progress `t`.
 type Target = Box<dyn Fn(&Scene, f64) -> Vec<[f64; 3]>>;
@@ -314,38 +312,12 @@ fn irregular(name: &'static str, k: usize, r: f64, factor: f64) -> Probe {
 
 fn simulate(probe: &Probe) -> Result<GroundTruth, String> {
     let ts = truth_scene(&probe.scene);
-    let physics = PhysicsOptions::default();
-    let started = Instant::now();
-    let mut sim = TruthSim::new(&ts, &physics).map_err(|e| e.to_string())?;
-    let mut states = Vec::new();
-    for (k, t) in [0.95, 1.0].into_iter().enumerate() {
-        let target = (probe.target)(&probe.scene, t);
-        let settings = settings_for_shape(&ts, &target).map_err(|e| format!("settings: {e}"))?;
-        let solution = sim.set_extensions(&settings).map_err(|e| e.to_string())?;
-        let readings =
-            read_sensors(&settings, &LadderNoise::default(), 7).map_err(|e| e.to_string())?;
-        states.push(TruthState {
-            vertices: solution.vertices.iter().map(|v| v.centre).collect(),
-            exact: frame_of(&readings, true, k as f64),
-            quantised: frame_of(&readings, false, k as f64),
-            settings,
-            converged: solution.converged,
-            residual_force: solution.residual_force,
-            polylines: solution
-                .centrelines
-                .iter()
-                .map(|c| model_joints(c))
-                .collect::<Option<Vec<_>>>()
-                .unwrap_or_default(),
-        });
-    }
-    let state = states.pop().expect("two");
-    let before = states.pop().expect("two");
-    Ok(GroundTruth {
-        before,
-        state,
-        seconds: started.elapsed().as_secs_f64(),
-    })
+    let settings = |t: f64| {
+        settings_for_shape(&ts, &(probe.target)(&probe.scene, t))
+            .map_err(|e| format!("settings: {e}"))
+    };
+    let pair = [settings(0.95)?, settings(1.0)?];
+    simulate_settings(probe.name, &ts, pair, &PhysicsOptions::default()).map_err(|e| e.to_string())
 }
 
 fn main() {

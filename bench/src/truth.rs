@@ -140,24 +140,27 @@ pub fn ground_truth(scenario: &Scenario, physics: &PhysicsOptions) -> Result<Gro
     let physics = &scenario.physics(physics);
     let ts = truth_scene(&scenario.scene);
     let settings = settings_pair(scenario, &ts)?;
-    simulate_settings(scenario, &ts, settings, physics)
+    simulate_settings(&scenario.name, &ts, settings, physics)
 }
 
-fn simulate_settings(
-    scenario: &Scenario,
+/// Simulates two band settings of a truth scene, the second from the first (as a person
+/// sculpts), and reads each through the ladders: what [`ground_truth`] does once it has the
+/// settings, for a probe that makes its own (`name` names it in errors).
+pub fn simulate_settings(
+    name: &str,
     ts: &TruthScene,
     settings: [Vec<BandExtensions>; 2],
     physics: &PhysicsOptions,
 ) -> Result<GroundTruth> {
     let started = Instant::now();
-    let mut sim = TruthSim::new(ts, physics).map_err(|e| BenchError::truth(&scenario.name, e))?;
+    let mut sim = TruthSim::new(ts, physics).map_err(|e| BenchError::truth(name, e))?;
     let mut states = Vec::new();
     for (k, settings) in settings.into_iter().enumerate() {
         let solution = sim
             .set_extensions(&settings)
-            .map_err(|e| BenchError::truth(&scenario.name, e))?;
+            .map_err(|e| BenchError::truth(name, e))?;
         let readings = read_sensors(&settings, &LadderNoise::default(), 7)
-            .map_err(|e| BenchError::truth(&scenario.name, e))?;
+            .map_err(|e| BenchError::truth(name, e))?;
         states.push(TruthState {
             vertices: solution.vertices.iter().map(|v| v.centre).collect(),
             exact: frame_of(&readings, true, k as f64),
@@ -279,7 +282,7 @@ pub fn ground_truth_cached(
             "cached ground truth unreadable: simulating"
         ),
     }
-    let truth = simulate_settings(scenario, &key.scene, key.settings.clone(), physics)?;
+    let truth = simulate_settings(&scenario.name, &key.scene, key.settings.clone(), physics)?;
     let file = CacheFile {
         format: TRUTH_CACHE_FORMAT.to_string(),
         key,
