@@ -25,29 +25,9 @@ use meshtwin_truth::{BandExtensions, LadderNoise, PhysicsOptions, TruthSim, read
 
 type Field = Box<dyn Fn(f64, f64) -> f64>;
 
-/// A triangulated height field over `x` by `y` at spacing `h`.
+/// A height field z = f(x, y) over [x0, x1] x [y0, y1], step `h`, as the library makes it.
 fn height_field(f: &dyn Fn(f64, f64) -> f64, x: [f64; 2], y: [f64; 2], h: f64) -> TargetMesh {
-    let nx = ((x[1] - x[0]) / h).ceil() as usize;
-    let ny = ((y[1] - y[0]) / h).ceil() as usize;
-    let mut positions = Vec::new();
-    for i in 0..=ny {
-        for j in 0..=nx {
-            let (px, py) = (
-                x[0] + (x[1] - x[0]) * j as f64 / nx as f64,
-                y[0] + (y[1] - y[0]) * i as f64 / ny as f64,
-            );
-            positions.push([px, py, f(px, py)]);
-        }
-    }
-    let mut triangles = Vec::new();
-    for i in 0..ny {
-        for j in 0..nx {
-            let v = i * (nx + 1) + j;
-            triangles.push([v, v + 1, v + nx + 2]);
-            triangles.push([v, v + nx + 2, v + nx + 1]);
-        }
-    }
-    TargetMesh::new(positions, triangles).expect("a height field is a valid target")
+    TargetMesh::height_field(f, x, y, h).expect("a height field is a valid target")
 }
 
 fn smooth(t: f64) -> f64 {

@@ -16,29 +16,9 @@ type Field<'a> = dyn Fn(f64, f64) -> f64 + 'a;
 
 const PI: f64 = std::f64::consts::PI;
 
-/// A height field z = f(x, y) tessellated over [x0, x1] x [y0, y1] with step `h`.
-fn height_field(f: &Field<'_>, x: [f64; 2], y: [f64; 2], h: f64) -> TargetMesh {
-    let nx = ((x[1] - x[0]) / h).ceil() as usize;
-    let ny = ((y[1] - y[0]) / h).ceil() as usize;
-    let mut positions = Vec::new();
-    for i in 0..=ny {
-        for j in 0..=nx {
-            let (px, py) = (
-                x[0] + (x[1] - x[0]) * j as f64 / nx as f64,
-                y[0] + (y[1] - y[0]) * i as f64 / ny as f64,
-            );
-            positions.push([px, py, f(px, py)]);
-        }
-    }
-    let mut triangles = Vec::new();
-    for i in 0..ny {
-        for j in 0..nx {
-            let v = i * (nx + 1) + j;
-            triangles.push([v, v + 1, v + nx + 2]);
-            triangles.push([v, v + nx + 2, v + nx + 1]);
-        }
-    }
-    TargetMesh::new(positions, triangles).unwrap()
+/// A height field z = f(x, y) over [x0, x1] x [y0, y1], step `h`, as the library makes it.
+fn height_field(f: &dyn Fn(f64, f64) -> f64, x: [f64; 2], y: [f64; 2], h: f64) -> TargetMesh {
+    TargetMesh::height_field(f, x, y, h).unwrap()
 }
 
 /// First-order distance of a point from the analytic surface z = f(x, y): the vertical gap
@@ -676,4 +656,33 @@ fn a_target_meeting_the_frame_at_a_slope_is_warned_of() {
         w.starts_with("at ") && w.contains("of the 18 anchors"),
         "{w}"
     );
+}
+
+#[test]
+fn a_height_field_is_sampled_at_its_step_and_bad_ranges_are_refused() {
+    let t = TargetMesh::height_field(&|x, y| x * y, [0.0, 1.0], [0.0, 0.5], 0.25).unwrap();
+    // 5 x 3 samples, two triangles a cell.
+    assert_eq!(t.positions.len(), 15);
+    assert_eq!(t.triangles.len(), 16);
+    assert!(
+        t.positions
+            .iter()
+            .all(|p| (p[2] - p[0] * p[1]).abs() < 1e-12)
+    );
+    for (x, y, h, says) in [
+        ([1.0, 0.0], [0.0, 1.0], 0.1, "x range"),
+        ([0.0, 1.0], [0.0, f64::NAN], 0.1, "y range"),
+        ([0.0, 1.0], [0.0, 1.0], 0.0, "step"),
+        ([0.0, 1.0], [0.0, 1.0], f64::INFINITY, "step"),
+        ([0.0, 1e4], [0.0, 1e4], 1e-3, "more than"),
+    ] {
+        let e = TargetMesh::height_field(&|_, _| 0.0, x, y, h)
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains(says), "{x:?} {y:?} {h}: {e}");
+    }
+    let e = TargetMesh::height_field(&|x, _| 1.0 / (x - 0.5), [0.0, 1.0], [0.0, 1.0], 0.5)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not finite"), "{e}");
 }

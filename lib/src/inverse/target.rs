@@ -58,6 +58,10 @@ pub const WELD_TOLERANCE: f64 = 1e-7;
 /// Triangles with an area below this many square metres are degenerate.
 pub const MIN_TRIANGLE_AREA: f64 = 1e-14;
 
+/// The most samples [`TargetMesh::height_field`] takes (ten million: about 240 MB of
+/// positions, far past any designed surface at a millimetre's step over a room).
+pub const MAX_HEIGHT_FIELD_VERTICES: usize = 10_000_000;
+
 /// A welded, checked triangle mesh: the shape an inverse solve aims for.
 #[derive(Clone, Debug, PartialEq)]
 pub struct TargetMesh {
@@ -244,6 +248,66 @@ impl TargetMesh {
             triangles: tris,
             notes,
         })
+    }
+
+    /// The height field `z = f(x, y)` over `x[0]..x[1]` by `y[0]..y[1]`, sampled at a step of
+    /// at most `h` in each direction (both ends included) and cut into two triangles a cell:
+    /// a designed surface given as a function rather than a file. Errors: a range that is not
+    /// two finite numbers, the first below the second; a step that is not a positive number;
+    /// more than [`MAX_HEIGHT_FIELD_VERTICES`] samples; a height that is not finite (named by
+    /// its vertex, as [`TargetMesh::new`] names it).
+    pub fn height_field(
+        f: &dyn Fn(f64, f64) -> f64,
+        x: [f64; 2],
+        y: [f64; 2],
+        h: f64,
+    ) -> Result<Self> {
+        for (name, r) in [("x", x), ("y", y)] {
+            if !(r[0].is_finite() && r[1].is_finite() && r[0] < r[1]) {
+                return Err(Error::invalid(
+                    "height field",
+                    format!("{name} range {r:?} is not two finite numbers, the first the smaller"),
+                ));
+            }
+        }
+        if !(h.is_finite() && h > 0.0) {
+            return Err(Error::invalid(
+                "height field",
+                format!("step {h} is not a positive number"),
+            ));
+        }
+        let cells = |r: [f64; 2]| ((r[1] - r[0]) / h).ceil();
+        let (cx, cy) = (cells(x), cells(y));
+        if (cx + 1.0) * (cy + 1.0) > MAX_HEIGHT_FIELD_VERTICES as f64 {
+            return Err(Error::invalid(
+                "height field",
+                format!(
+                    "{} x {} samples at step {h} is more than {MAX_HEIGHT_FIELD_VERTICES}",
+                    cx + 1.0,
+                    cy + 1.0
+                ),
+            ));
+        }
+        let (nx, ny) = (cx as usize, cy as usize);
+        let mut positions = Vec::with_capacity((nx + 1) * (ny + 1));
+        for i in 0..=ny {
+            for j in 0..=nx {
+                let (px, py) = (
+                    x[0] + (x[1] - x[0]) * j as f64 / nx as f64,
+                    y[0] + (y[1] - y[0]) * i as f64 / ny as f64,
+                );
+                positions.push([px, py, f(px, py)]);
+            }
+        }
+        let mut triangles = Vec::with_capacity(2 * nx * ny);
+        for i in 0..ny {
+            for j in 0..nx {
+                let v = i * (nx + 1) + j;
+                triangles.push([v, v + 1, v + nx + 2]);
+                triangles.push([v, v + nx + 2, v + nx + 1]);
+            }
+        }
+        Self::new(positions, triangles)
     }
 
     /// The corner-wise least and greatest coordinates of its vertices, metres.
