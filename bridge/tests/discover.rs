@@ -14,7 +14,7 @@ use meshtwin_bridge::{
     map_of_mesh, mesh_of_scene,
 };
 mod support;
-use support::reverse;
+use support::{l_shape, reverse};
 
 use meshtwin_meshsim::topology::{PortLink, Topology};
 
@@ -159,20 +159,6 @@ fn form_difference(a: &[[f64; 3]], b: &[[f64; 3]], to: &[usize]) -> f64 {
     worst
 }
 
-fn l_shape() -> Scene {
-    let obj = "\
-v 0 0 0\nv 0.3 0 0\nv 0.6 0 0\nv 0.9 0 0\nv 0 0.3 0\nv 0.3 0.3 0\nv 0.6 0.3 0\nv 0.9 0.3 0\n\
-v 0 0.6 0\nv 0.3 0.6 0\nf 1 2 6 5\nf 2 3 7 6\nf 3 4 8 7\nf 5 6 10 9\n";
-    obj_scene(
-        obj.as_bytes(),
-        1.0,
-        vec![0, 1],
-        Sensors::OuterInner,
-        ModuleParams::default(),
-    )
-    .unwrap()
-}
-
 #[test]
 fn discovered_scenes_are_the_scenes_the_meshes_were_cabled_from() {
     let scenes = [
@@ -204,7 +190,7 @@ fn discovered_scenes_are_the_scenes_the_meshes_were_cabled_from() {
             "a cylinder of 3 rings of 8",
             cylinder(3, 8, 0.4, 0.6).unwrap(),
         ),
-        ("an L of four quads", l_shape()),
+        ("an L of four quads", l_shape(0.3)),
     ];
     for (what, scene) in &scenes {
         let (t, reversed, options) = mesh_and_options(scene);

@@ -10,7 +10,7 @@ use meshtwin_bridge::{
 };
 use meshtwin_firmware::packet::ModuleKind;
 mod support;
-use support::reverse;
+use support::{l_shape, reverse};
 
 use meshtwin_meshsim::topology::{ModuleSpec, PortLink, Topology};
 
@@ -41,22 +41,6 @@ fn fresh_mesh(scene: &Scene, relay: usize, seed: u64) -> (Topology, Vec<u64>, Ve
 
 fn square_grid(n: usize) -> Scene {
     Grid::new(n, n, 0.3, Sides::ALL).build().unwrap()
-}
-
-/// An L of three 1 x 1 quads around a corner, plus a fourth hanging off one arm, written as
-/// an OBJ file: no symmetry at all.
-fn l_shape() -> Scene {
-    let obj = "\
-v 0 0 0\nv 1 0 0\nv 2 0 0\nv 3 0 0\nv 0 1 0\nv 1 1 0\nv 2 1 0\nv 3 1 0\nv 0 2 0\nv 1 2 0\n\
-f 1 2 6 5\nf 2 3 7 6\nf 3 4 8 7\nf 5 6 10 9\n";
-    obj_scene(
-        obj.as_bytes(),
-        1.0,
-        vec![0, 1],
-        Sensors::OuterInner,
-        ModuleParams::default(),
-    )
-    .unwrap()
 }
 
 /// A cube: every vertex of valence 3, 24 rotations.
@@ -114,13 +98,13 @@ fn asymmetric_nets_match_exactly_from_the_cabling_alone() {
     let w = wall();
     assert_exact(&w, 0, MatchOptions::default(), "wall, relay 0");
     assert_exact(&w, 30, MatchOptions::default(), "wall, relay 30");
-    assert_exact(&l_shape(), 2, MatchOptions::default(), "L shape");
+    assert_exact(&l_shape(1.0), 2, MatchOptions::default(), "L shape");
     // Irregular and open: no seed beyond the relay's edge is needed either.
     let relay = MatchOptions {
         relay_edge: Some(5),
         ..MatchOptions::default()
     };
-    assert_exact(&l_shape(), 5, relay, "L shape, relay edge given");
+    assert_exact(&l_shape(1.0), 5, relay, "L shape, relay edge given");
 }
 
 #[test]
